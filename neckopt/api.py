@@ -1,0 +1,41 @@
+"""The public API in one place: what the CLI does is one import away."""
+from __future__ import annotations
+
+import math
+
+import yaml
+
+from . import spring
+from .config import ConfigError, InputError, Mechanism, load_config
+from .report import solution_text, solutions_csv, to_json, write_atomic
+from .result import Solution, Solutions
+from .statics import METHODS, MODELS, solve, solve_poses
+
+#: The paper prints beta0 = 0.2321 N m^2; its Table 1 with its own formula gives 0.2382.
+PAPER_BETA0 = 0.2321
+
+DERIVED_UNITS = {"second_moment_I": "m^4", "beta0": "N m^2", "beta0_paper": "N m^2", "beta": "N m^2",
+                 "F2": "N", "payload_weight": "N", "F2_prime": "N", "buckling_parameter_x": "rad",
+                 "critical_load": "N", "critical_load_margin": "(F2_cr / F2)"}
+
+
+def describe(mech: Mechanism, t0: float | None = None) -> dict:
+    """Derived spring quantities at t0 (default: the config's), SI units."""
+    t0 = mech.t0 if t0 is None else t0
+    F2 = float(spring.compression_load(mech.spring, t0))
+    beta = float(spring.rigidity(mech.spring, t0))
+    crit = spring.critical_load(mech.spring, t0)
+    weight = mech.payload.nominal[0] * mech.gravity
+    return {"second_moment_I": mech.spring.second_moment, "beta0": mech.spring.beta0,
+            "beta0_paper": PAPER_BETA0, "beta": beta, "F2": F2, "payload_weight": weight,
+            "F2_prime": F2 - weight, "buckling_parameter_x": math.sqrt(F2 / beta) * t0,
+            "critical_load": crit, "critical_load_margin": crit / F2}
+
+
+def yaml_text(data: dict) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+
+
+__all__ = ["ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
+           "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
+           "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

@@ -1,0 +1,163 @@
+"""The `neckopt` command line: parse, call the API, print. No physics here.
+
+Exit codes: 0 success, 1 solver failure, 2 bad input (one line, no traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+from . import api
+from .config import InputError
+
+
+class UsageError(Exception):
+    """Bad command-line input: one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _grid(text: str) -> tuple[int, int]:
+    try:
+        ns, npp = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--grid {text!r}: expected NSxNP, e.g. 72x30") from None
+    if ns < 1 or npp < 1:
+        raise argparse.ArgumentTypeError(f"--grid {text!r}: expected positive counts")
+    return ns, npp
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="neckopt", description="Design tool for cable-driven necks with a spring spine.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("solve", help="inverse position + statics of one pose or a batch")
+    s.add_argument("config")
+    s.add_argument("--theta-s", type=float, help="bending direction, deg")
+    s.add_argument("--theta-p", type=float, help="bending amplitude, deg")
+    s.add_argument("--t0", type=float, help="height of the platform origin, m (default: config)")
+    s.add_argument("--model", choices=api.MODELS, default="linear")
+    s.add_argument("--method", choices=("closed-form", "ipopt", "newton"),
+                   help="default: closed-form (linear), ipopt (elastica)")
+    s.add_argument("--mass", type=float, help="payload mass, kg (default: config nominal)")
+    s.add_argument("--com-height", type=float, help="payload centre of mass above o, m")
+    s.add_argument("--poses", help="CSV with columns theta_s_deg, theta_p_deg[, t0]")
+    s.add_argument("--out", help="with --poses: write the CSV here instead of stdout")
+    s.add_argument("--json", action="store_true")
+
+    c = sub.add_parser("config", help="print the resolved config and derived spring quantities")
+    c.add_argument("config")
+    c.add_argument("--json", action="store_true")
+    return p
+
+
+def _read_poses(path: str) -> tuple[list[float], list[float], list[float] | None]:
+    """theta_s_deg, theta_p_deg[, t0] columns; errors name the file, line and column."""
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise UsageError(f"{path}: cannot read: {err.strerror}") from None
+    reader = csv.DictReader(text.splitlines())
+    header = [h.strip() for h in (reader.fieldnames or [])]
+    reader.fieldnames = header
+    for need in ("theta_s_deg", "theta_p_deg"):
+        if need not in header:
+            raise UsageError(f"{path}: missing column '{need}' (have: {', '.join(header) or 'none'}); "
+                             "expected columns theta_s_deg, theta_p_deg[, t0]")
+    unknown = set(header) - {"theta_s_deg", "theta_p_deg", "t0"}
+    if unknown:
+        raise UsageError(f"{path}: unknown column '{sorted(unknown)[0]}'; expected theta_s_deg, theta_p_deg[, t0]")
+    cols: dict[str, list[float]] = {h: [] for h in header}
+    for line, row in enumerate(reader, start=2):
+        for h in header:
+            raw = (row.get(h) or "").strip()
+            try:
+                value = float(raw)
+            except ValueError:
+                raise UsageError(f"{path}: line {line}, column {h} = {raw!r}: expected a number") from None
+            if not math.isfinite(value):
+                raise UsageError(f"{path}: line {line}, column {h} = {raw!r}: expected a finite number")
+            cols[h].append(value)
+    if not cols["theta_s_deg"]:
+        raise UsageError(f"{path}: no poses (expected at least one data row)")
+    return cols["theta_s_deg"], cols["theta_p_deg"], cols.get("t0")
+
+
+def _cmd_solve(args) -> int:
+    mech = api.load_config(args.config)
+    if args.poses is None:
+        if args.theta_s is None or args.theta_p is None:
+            raise UsageError("neckopt solve: give --theta-s DEG and --theta-p DEG, or --poses FILE.csv")
+        if args.out:
+            raise UsageError("neckopt solve: --out goes with --poses (a single pose prints to stdout)")
+        sol = api.solve(mech, math.radians(args.theta_s), math.radians(args.theta_p), args.t0,
+                        model=args.model, method=args.method, mass=args.mass, com_height=args.com_height)
+        print(api.to_json(sol.to_dict()) if args.json else api.solution_text(sol), end="")
+        if sol.status == "failed":
+            print(f"neckopt solve: pose theta_s={args.theta_s:g} deg, theta_p={args.theta_p:g} deg: "
+                  f"solver failed ({sol.message})", file=sys.stderr)
+            return 1
+        return 0
+    if args.theta_s is not None or args.theta_p is not None:
+        raise UsageError("neckopt solve: give either --poses or --theta-s/--theta-p, not both")
+    ts, tp, t0 = _read_poses(args.poses)
+    if t0 is None:
+        t0 = args.t0
+    sols = api.solve_poses(mech, [math.radians(v) for v in ts], [math.radians(v) for v in tp], t0,
+                           model=args.model, method=args.method, mass=args.mass,
+                           com_height=args.com_height)
+    if args.json:
+        text = api.to_json([s.to_dict() for s in sols])
+    else:
+        text = api.solutions_csv(sols)
+    if args.out:
+        api.write_atomic(args.out, text)
+    else:
+        print(text, end="")
+    failed = [i for i, st in enumerate(sols.status) if st == "failed"]
+    if failed:
+        i = failed[0]
+        print(f"neckopt solve: {len(failed)} pose(s) failed, first at row {i + 2} of {args.poses} "
+              f"(theta_s={ts[i]:g} deg, theta_p={tp[i]:g} deg): {sols.messages[i]}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_config(args) -> int:
+    mech = api.load_config(args.config)
+    info = api.describe(mech)
+    if args.json:
+        print(api.to_json({"config": mech.as_dict(), "derived": info, "hash": mech.digest}), end="")
+        return 0
+    print(f"# {mech.name}  ({mech.source}, config hash {mech.digest})")
+    print(api.yaml_text(mech.as_dict()), end="")
+    print("# derived")
+    units = api.DERIVED_UNITS
+    for k, v in info.items():
+        print(f"{k:28s} {v:.6g} {units.get(k, '')}".rstrip())
+    return 0
+
+
+COMMANDS = {"solve": _cmd_solve, "config": _cmd_config}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except (UsageError, InputError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

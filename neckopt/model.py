@@ -1,0 +1,180 @@
+"""The symbolic model of one mechanism: every casadi.Function, built once and owned here.
+
+Inputs shared by the Functions (all SI, angles in radians):
+    theta_s, theta_p, t0   pose;  m, h   payload mass and its height above o;  a, b   radii.
+
+Structure used throughout: with (12)-(13), T'_i = T_i / l_i = S + (delta / 2) c_i where
+c_i = e_s . (direction of anchor i) (SPEC 2). The in-plane unknowns (s0, F1, M, S, delta) then
+do not depend on theta_s; only the cable lengths, hence the tensions T_i = T'_i l_i, do.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+
+from . import geometry, spring
+from .config import Mechanism
+
+POSE = ("theta_s", "theta_p", "t0", "m", "h", "a", "b")
+INPLANE = ("theta_p", "t0", "m", "h", "a", "b")
+
+
+def _balance(theta_s, theta_p, t0, m, h, a, b, s0, F1, M, Tprime, gravity, F2):
+    """Residual of the platform balance (1)-(2) in vector form, 6x1 (N; N m).
+
+    (1)  sum T_i u_i + (0, 0, -m g) - (F1 e_s - F2 e_z)
+    (2)  sum (R b_i) x T_i u_i + (R h e_z) x (0, 0, -m g) - M omega
+    with T_i u_i = T'_i V_i (geometry.cable_vectors).
+    """
+    V, arms = geometry.cable_vectors(theta_s, theta_p, t0, s0, a, b)
+    e_s, omega, e_z = geometry.bending_frame(theta_s)
+    weight = ca.vertcat(0, 0, -m * gravity)
+    pulls = V * ca.repmat(Tprime, 3, 1)
+    force = ca.sum2(pulls) + weight - (F1 * e_s - F2 * e_z)
+    couple = sum(ca.cross(arms[:, i], pulls[:, i]) for i in range(4))
+    head = geometry.rotation(theta_s, theta_p) @ ca.vertcat(0, 0, h)
+    moment = couple + ca.cross(head, weight) - M * omega
+    return ca.vertcat(force, moment)
+
+
+@dataclass(frozen=True)
+class Model:
+    """Named casadi.Functions of one mechanism (see the module docstring for the inputs)."""
+    mechanism: Mechanism
+    balance: ca.Function         # (pose..., s0, F1, M, T[4]) -> r[6]
+    cables: ca.Function          # (theta_s, theta_p, t0, s0, a, b) -> l[4]
+    tensions: ca.Function        # (theta_s, theta_p, t0, s0, S, delta, a, b) -> T[4], l[4]
+    inplane_equations: ca.Function  # (inplane..., s0, F1, M, S, delta) -> [force e_s, force z, moment omega]
+    linear_inplane: ca.Function  # (inplane...) -> s0, F1, M, S, delta, disc, x
+    linear_spine: ca.Function    # (theta_p, t0, s0, F1, M) -> (21)-(22) residuals
+
+    @property
+    def gravity(self) -> float:
+        return self.mechanism.gravity
+
+
+def _symbols(names):
+    return [ca.SX.sym(n) for n in names]
+
+
+@functools.lru_cache(maxsize=32)
+def build_model(mech: Mechanism) -> Model:
+    """Build the mechanism's Functions once (cached per frozen config)."""
+    g = mech.gravity
+    theta_s, theta_p, t0, m, h, a, b = pose = _symbols(POSE)
+    s0, F1, M, S, delta = unknowns = _symbols(("s0", "F1", "M", "S", "delta"))
+    T = ca.SX.sym("T", 1, 4)
+    F2 = spring.compression_load(mech.spring, t0)
+    beta = spring.rigidity(mech.spring, t0)
+
+    V, _ = geometry.cable_vectors(theta_s, theta_p, t0, s0, a, b)
+    lengths = geometry.column_norms(V)
+    r = _balance(*pose, s0, F1, M, T / lengths, g, F2)
+    balance = ca.Function("balance", [*pose, s0, F1, M, T], [r], [*POSE, "s0", "F1", "M", "T"], ["r"])
+    cables = ca.Function("cables", [theta_s, theta_p, t0, s0, a, b], [lengths],
+                         ["theta_s", "theta_p", "t0", "s0", "a", "b"], ["l"])
+
+    Tprime = S + delta / 2 * geometry.anchor_cosines(theta_s)
+    tensions = ca.Function("tensions", [theta_s, theta_p, t0, s0, S, delta, a, b],
+                           [Tprime * lengths, lengths],
+                           ["theta_s", "theta_p", "t0", "s0", "S", "delta", "a", "b"], ["T", "l"])
+
+    # In-plane balance: components of (1) along e_s and e_z and of (2) along omega, with the
+    # (12)-(13) tensions. They do not depend on theta_s, so evaluate them at theta_s = 0.
+    e_s, omega, e_z = geometry.bending_frame(theta_s)
+    r_pl = _balance(*pose, s0, F1, M, Tprime, g, F2)
+    planar = ca.vertcat(ca.dot(r_pl[:3], e_s), ca.dot(r_pl[:3], e_z), ca.dot(r_pl[3:], omega))
+    planar = ca.substitute(planar, theta_s, 0)
+    inplane_args = [theta_p, t0, m, h, a, b]
+    inplane_equations = ca.Function("inplane_equations", [*inplane_args, *unknowns], [planar],
+                                    [*INPLANE, "s0", "F1", "M", "S", "delta"], ["r"])
+
+    # Linear model, closed form. (23)-(24) give F1, M affine in s0; (16) becomes (25).
+    D1, E1, D2, E2 = spring.linear_loads(F2, beta, t0, theta_p)
+    F2p = F2 - m * g
+    E2c = E2 - m * g * h * ca.sin(theta_p)   # (16) sees the cable couple M - m g h sin(theta_p)
+    sp, cp = ca.sin(theta_p), ca.cos(theta_p)
+    gap = a - b * cp
+    lever = 2 * b * t0 ** 2 * cp - a * b ** 2 * sp ** 2
+    A = 2 * b * sp * (F2p + t0 * D1 + D2)
+    B = 2 * b * t0 * (F2p * cp + E1 * sp) + 2 * b * E2c * sp + lever * D1 - 2 * t0 * gap * D2
+    C = lever * E1 - a * b * sp * gap * F2p - 2 * t0 * gap * E2c
+    disc = B ** 2 - 4 * A * C
+    # The root that tends to -C/B as A -> 0, without cancellation (SPEC 2, numerical trap).
+    s0_cf = -2 * C / (B + ca.sign(B) * ca.sqrt(ca.fmax(disc, 0)))
+    F1_cf = D1 * s0_cf + E1
+    M_cf = D2 * s0_cf + E2
+    # S, delta from the z force and the omega moment: the well-conditioned pair (the e_s force
+    # carries the small factor t0 (a - b cos theta_p) - b s0 sin theta_p of (14)-(15)).
+    pair = planar[1:]
+    J = ca.jacobian(pair, ca.vertcat(S, delta))
+    rest = ca.substitute(pair, ca.vertcat(S, delta), ca.DM.zeros(2))
+    Sd = -ca.solve(J, rest)
+    Sd = ca.substitute(Sd, ca.vertcat(s0, F1, M), ca.vertcat(s0_cf, F1_cf, M_cf))
+    x = ca.sqrt(F2 / beta) * t0
+    linear_inplane = ca.Function(
+        "linear_inplane", inplane_args, [s0_cf, F1_cf, M_cf, Sd[0], Sd[1], disc, x],
+        list(INPLANE), ["s0", "F1", "M", "S", "delta", "disc", "x"])
+
+    P, c, d = spring.linear_end_conditions(F2, beta, t0, theta_p)
+    ends = P @ ca.vertcat(M, F1) + c * s0 + d
+    linear_spine = ca.Function("linear_spine", [theta_p, t0, s0, F1, M], [ends],
+                               ["theta_p", "t0", "s0", "F1", "M"], ["r"])
+    return Model(mech, balance, cables, tensions, inplane_equations, linear_inplane, linear_spine)
+
+
+@dataclass(frozen=True)
+class ElasticaModel:
+    """Chebyshev collocation of the elastica (18) with n + 1 nodes, and its in-plane solve."""
+    n: int
+    spine: ca.Function        # (theta_p, t0, s0, F1, M, s[n+1]) -> collocation residual[n+3]
+    offnode: ca.Function      # (theta_p, t0, s0, F1, M, s[n+1]) -> max |(18)| off the nodes
+    inplane: ca.Function      # (inplane...) -> s0, F1, M, S, delta, s[n+1], r (max abs residual)
+    guess: ca.Function        # (inplane...) -> s[n+1] of the linear model's profile (20)
+
+
+@functools.lru_cache(maxsize=32)
+def build_elastica(mech: Mechanism, n: int | None = None) -> ElasticaModel:
+    """Build the elastica Functions once per (mechanism, resolution)."""
+    n = mech.elastica_nodes if n is None else n
+    model = build_model(mech)
+    theta_p, t0, m, h, a, b = q = _symbols(INPLANE)
+    s0, F1, M, S, delta = _symbols(("s0", "F1", "M", "S", "delta"))
+    s = ca.SX.sym("s", n + 1)
+    F2 = spring.compression_load(mech.spring, t0)
+    beta = spring.rigidity(mech.spring, t0)
+    spine_args = [theta_p, t0, s0, F1, M, s]
+    spine_names = ["theta_p", "t0", "s0", "F1", "M", "s"]
+    residual = spring.elastica_residual(s, M, F1, s0, F2, beta, t0, theta_p, n)
+    spine = ca.Function("elastica_spine", spine_args, [residual], spine_names, ["r"])
+    offnode = ca.Function("elastica_offnode", spine_args,
+                          [spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
+                          spine_names, ["r"])
+
+    # In-plane system: (s0, F1, M, S, delta, s) from three balance components and (18).
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    scale = ca.DM([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
+    z = ca.SX.sym("z", n + 6)
+    zs = z * scale
+    planar = model.inplane_equations(*q, zs[0], zs[1], zs[2], zs[3], zs[4])
+    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0, residual) / F0
+    eqs = ca.substitute(eqs, ca.vertcat(s0, F1, M, s), ca.vertcat(zs[:3], zs[5:]))
+    rf = ca.rootfinder("elastica_rf", "newton", {"x": z, "p": ca.vertcat(*q), "g": eqs},
+                       {"abstol": 1e-13, "abstolStep": 1e-15, "max_iter": 50, "error_on_fail": False})
+    residual_of = ca.Function("elastica_eqs", [z, ca.vertcat(*q)], [ca.mmax(ca.fabs(eqs)) * F0])
+
+    # Initial guess: the linear model's closed form and its profile (20) at the nodes.
+    lin = model.linear_inplane(*q)
+    t_nodes = ca.DM(spring.chebyshev_nodes(n)) * t0
+    profile = spring.linear_profile(t_nodes, lin[2], lin[1], lin[0], F2, beta, t0)
+    guess = ca.vertcat(lin[0], lin[1], lin[2], lin[3], lin[4], profile) / scale
+    profile_fn = ca.Function("elastica_guess", q, [profile], list(INPLANE), ["s"])
+    zsol = rf(guess, ca.vertcat(*q))
+    r = residual_of(zsol, ca.vertcat(*q))
+    zsol = zsol * scale
+    inplane = ca.Function("elastica_inplane", q,
+                          [zsol[0], zsol[1], zsol[2], zsol[3], zsol[4], zsol[5:], r],
+                          list(INPLANE), ["s0", "F1", "M", "S", "delta", "s", "r"])
+    return ElasticaModel(n, spine, offnode, inplane, profile_fn)

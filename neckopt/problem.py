@@ -1,0 +1,78 @@
+"""The full-space square system of SPEC 2 as an IPOPT problem, built once per mechanism.
+
+Unknowns x = (s0, F1, M, T1..T4[, s at the collocation nodes]); parameters p = the pose
+(theta_s, theta_p, t0, m, h, a, b). Equations (all scaled to newtons, then by F2):
+force along e_s, force along e_z and moment along omega of (1)-(2); the spine's end conditions,
+(21)-(22) or the collocated elastica (18); and (12)-(13) with T'_i = T_i / l_i. The system is
+regular at every pose, theta_s = k pi / 2 included.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import geometry, spring
+from .config import Mechanism
+from .model import POSE, build_elastica, build_model
+
+#: IPOPT defaults; user options are merged over these in one place (`merge_options`).
+IPOPT_DEFAULTS = {
+    "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+    "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 200,
+}
+
+
+def merge_options(user: dict | None = None, defaults: dict | None = None) -> dict:
+    """Defaults overlaid by the user's options (a new dict; neither input is changed)."""
+    merged = dict(IPOPT_DEFAULTS if defaults is None else defaults)
+    merged.update(user or {})
+    return merged
+
+
+@dataclass(frozen=True)
+class SquareProblem:
+    """A built IPOPT solver for the square system of one spine model."""
+    spine: str
+    solver: ca.Function
+    scale: np.ndarray       # x = scale * x_scaled
+    n_extra: int            # collocation unknowns after the 7 statics unknowns
+    options: tuple          # the merged solver options, as sorted (key, value) pairs
+
+    def initial_guess(self, mech: Mechanism, t0: float, mass: float) -> np.ndarray:
+        """A neutral start: straight spring, the spring load shared equally by the cables."""
+        F2p = float(spring.compression_load(mech.spring, t0)) - mass * mech.gravity
+        x = np.zeros(7 + self.n_extra)
+        x[3:7] = F2p / 4
+        return x
+
+
+@functools.lru_cache(maxsize=32)
+def square_problem(mech: Mechanism, spine: str = "linear", options: tuple = ()) -> SquareProblem:
+    """Build the IPOPT solver of the square system; `options` are (key, value) overrides."""
+    model = build_model(mech)
+    p = ca.SX.sym("p", len(POSE))
+    theta_s, theta_p, t0 = p[0], p[1], p[2]
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    n_extra = 0 if spine == "linear" else build_elastica(mech).n + 1
+    scale = np.array([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0] + [F0 / 4] * 4 + [0.1 * L0] * n_extra)
+    xs = ca.SX.sym("x", 7 + n_extra)
+    x = xs * ca.DM(scale)
+    s0, F1, M, T = x[0], x[1], x[2], x[3:7].T
+    r = model.balance(*ca.vertsplit(p), s0, F1, M, T)
+    e_s, omega, e_z = geometry.bending_frame(theta_s)
+    planar = ca.vertcat(ca.dot(r[:3], e_s), ca.dot(r[:3], e_z), ca.dot(r[3:], omega) / t0)
+    if spine == "linear":
+        ends = model.linear_spine(theta_p, t0, s0, F1, M)
+        ends = ca.vertcat(ends[0] / t0, ends[1])
+    else:
+        ends = build_elastica(mech).spine(theta_p, t0, s0, F1, M, x[7:])
+    Tp = T / model.cables(theta_s, theta_p, t0, s0, p[5], p[6])
+    c12 = ((Tp[0] - Tp[2]) * ca.cos(theta_s) + (Tp[1] - Tp[3]) * ca.sin(theta_s)) * t0
+    c13 = (Tp[0] + Tp[2] - Tp[1] - Tp[3]) * t0
+    g = ca.vertcat(planar, ends, c12, c13) / F0
+    opts = merge_options(dict(options))
+    solver = ca.nlpsol(f"square_{spine}", "ipopt", {"x": xs, "p": p, "f": 0, "g": g}, opts)
+    return SquareProblem(spine, solver, scale, n_extra, tuple(sorted(opts.items())))

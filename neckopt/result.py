@@ -1,0 +1,116 @@
+"""Typed, frozen results of the inverse position + statics problem.
+
+Every solution carries its status and the max abs residual of the six components of the
+platform balance (1)-(2); numbers of a pose whose status is not a success are NaN.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import Limits
+
+#: Statuses. "solved": converged, residual within tolerance. "acceptable": IPOPT stopped at its
+#: acceptable level (kept apart from "solved"). The others carry no numbers.
+SUCCESS = ("solved", "acceptable")
+STATUSES = SUCCESS + ("no_equilibrium", "buckled", "singular", "failed")
+
+
+def _clean(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One pose: inputs, spring loads, cable lengths and tensions, and how well they hold."""
+    model: str
+    method: str
+    theta_s: float
+    theta_p: float
+    t0: float
+    mass: float
+    com_height: float
+    s0: float
+    F1: float
+    F2: float
+    M: float
+    tensions: tuple[float, float, float, float]
+    lengths: tuple[float, float, float, float]
+    residual: float          # max abs of the six balance components (N, N m)
+    spine_residual: float    # buckling end conditions / collocation residual off the nodes (N m)
+    status: str
+    iterations: int
+    feasible: bool
+    message: str = ""
+
+    @property
+    def success(self) -> bool:
+        return self.status in SUCCESS
+
+    def to_dict(self) -> dict:
+        """The SPEC 4 JSON record (radians; `_deg` copies; NaN as null)."""
+        return {
+            "model": self.model, "method": self.method,
+            "theta_s": self.theta_s, "theta_p": self.theta_p, "t0": self.t0,
+            "theta_s_deg": math.degrees(self.theta_s), "theta_p_deg": math.degrees(self.theta_p),
+            "mass": self.mass, "com_height": self.com_height,
+            "s0": _clean(self.s0), "F1": _clean(self.F1), "F2": _clean(self.F2), "M": _clean(self.M),
+            "tensions": [_clean(t) for t in self.tensions],
+            "lengths": [_clean(v) for v in self.lengths],
+            "residual": _clean(self.residual), "spine_residual": _clean(self.spine_residual),
+            "feasible": bool(self.feasible), "status": self.status,
+            "iterations": int(self.iterations), "message": self.message,
+        }
+
+
+@dataclass(frozen=True)
+class Solutions:
+    """A batch of poses as arrays (N poses; tensions and lengths N x 4)."""
+    model: str
+    method: str
+    limits: Limits
+    theta_s: np.ndarray
+    theta_p: np.ndarray
+    t0: np.ndarray
+    mass: np.ndarray
+    com_height: np.ndarray
+    s0: np.ndarray
+    F1: np.ndarray
+    F2: np.ndarray
+    M: np.ndarray
+    tensions: np.ndarray
+    lengths: np.ndarray
+    residual: np.ndarray
+    spine_residual: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    messages: tuple[str, ...] = field(default=())
+
+    def __len__(self) -> int:
+        return len(self.theta_s)
+
+    @property
+    def success(self) -> np.ndarray:
+        return np.isin(self.status, SUCCESS)
+
+    @property
+    def feasible(self) -> np.ndarray:
+        """Equilibrium found and every tension in [tension_min, tension_max]."""
+        upper = np.inf if self.limits.tension_max is None else self.limits.tension_max
+        with np.errstate(invalid="ignore"):
+            inside = np.all((self.tensions >= self.limits.tension_min) & (self.tensions <= upper), axis=1)
+        return self.success & inside
+
+    def __getitem__(self, i: int) -> Solution:
+        return Solution(
+            self.model, self.method, float(self.theta_s[i]), float(self.theta_p[i]), float(self.t0[i]),
+            float(self.mass[i]), float(self.com_height[i]), float(self.s0[i]), float(self.F1[i]),
+            float(self.F2[i]), float(self.M[i]), tuple(map(float, self.tensions[i])),
+            tuple(map(float, self.lengths[i])), float(self.residual[i]), float(self.spine_residual[i]),
+            str(self.status[i]), int(self.iterations[i]), bool(self.feasible[i]),
+            self.messages[i] if self.messages else "")
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))

@@ -1,0 +1,31 @@
+import math
+from pathlib import Path
+
+import pytest
+
+from neckopt import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+PROTOTYPE = ROOT / "configs" / "gao2012.yaml"
+
+
+@pytest.fixture(scope="session")
+def mech():
+    return load_config(PROTOTYPE)
+
+
+@pytest.fixture
+def write_config(tmp_path):
+    """Write a variant of the prototype YAML with some text replaced; returns its path."""
+    def write(old: str | None = None, new: str = "", name: str = "variant.yaml", append: str = ""):
+        text = PROTOTYPE.read_text()
+        if old is not None:
+            assert old in text, old
+            text = text.replace(old, new)
+        path = tmp_path / name
+        path.write_text(text + append)
+        return path
+    return write
+
+
+DEG = math.pi / 180

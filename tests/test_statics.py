@@ -1,0 +1,132 @@
+"""Inverse position + statics: residuals, cross-method agreement, edge cases."""
+import math
+
+import numpy as np
+import pytest
+
+from neckopt import solve, solve_poses
+from neckopt.model import build_model
+
+DEG = math.pi / 180
+BENDS = [0.0, 1e-6, 1e-3, 20 * DEG]
+RADII = [0.05, 0.05 + 1e-4, 0.05 - 1e-4, 0.06]   # b = 0.05: a = b, a = b +- 1e-4, the prototype
+
+
+def _directions():
+    rng = np.random.default_rng(1)
+    return np.concatenate([np.arange(8) * math.pi / 2, rng.uniform(0, 2 * math.pi, 12)])
+
+
+@pytest.mark.parametrize("a", RADII)
+@pytest.mark.parametrize("theta_p", BENDS)
+def test_closed_form_and_ipopt__agree_and_balance__all_poses(mech, a, theta_p):
+    m = mech.replace(base_radius=a)
+    ts = _directions()
+    cf = solve_poses(m, ts, theta_p, method="closed-form")
+    ip = solve_poses(m, ts, theta_p, method="ipopt")
+    assert set(cf.status) == {"solved"} and set(ip.status) == {"solved"}
+    assert cf.residual.max() <= 1e-9 and ip.residual.max() <= 1e-9
+    np.testing.assert_allclose(ip.tensions, cf.tensions, rtol=1e-8)
+    np.testing.assert_allclose(ip.lengths, cf.lengths, rtol=1e-8)
+    scale = np.array([m.t0, 10.0, 1.0])   # s0 ~ 1e-2 m, F1 ~ 10 N, M ~ 1 N m: relative to these
+    for name, s in zip(("s0", "F1", "M"), scale):
+        np.testing.assert_allclose(getattr(ip, name), getattr(cf, name), rtol=1e-8, atol=1e-10 * s)
+
+
+def test_sanity_point__matches_spec(mech):
+    s = solve(mech, 20 * DEG, 20 * DEG)
+    assert s.status == "solved"
+    assert s.s0 == pytest.approx(0.0161098, rel=1e-5)
+    assert s.F1 == pytest.approx(-10.6753, rel=1e-5)
+    assert s.M == pytest.approx(0.566190, rel=1e-5)
+    np.testing.assert_allclose(s.tensions, (20.4083, 10.7854, 16.1910, 22.3682), rtol=1e-5)
+    np.testing.assert_allclose(s.lengths, (0.080555, 0.105024, 0.093619, 0.069124), rtol=1e-5)
+
+
+def test_textbook_formulas__agree_where_well_conditioned(mech):
+    """(14)-(15) of the paper, in plain numpy, at a pose far from a = b."""
+    s = solve(mech, 20 * DEG, 20 * DEG)
+    a, b, t0, tp, ts = mech.base_radius, mech.platform_radius, mech.t0, 20 * DEG, 20 * DEG
+    F2p = s.F2 - mech.payload.nominal[0] * mech.gravity
+    den = t0 * (a - b * math.cos(tp)) - b * s.s0 * math.sin(tp)
+    diff13 = math.sin(ts) * (t0 * s.F1 + s.s0 * F2p) / den
+    sum13 = (s.F1 * b * math.sin(tp) + F2p * (a - b * math.cos(tp))) / (2 * den)
+    Tp = np.array(s.tensions) / np.array(s.lengths)
+    assert Tp[0] - Tp[2] == pytest.approx(diff13, rel=1e-9)
+    assert Tp[0] + Tp[2] == pytest.approx(sum13, rel=1e-9)
+    assert Tp[1] + Tp[3] == pytest.approx(sum13, rel=1e-9)        # (13)
+
+
+def test_balance_function__matches_numpy_twin(mech):
+    """The CasADi balance against a plain numpy transcription of (1)-(2)."""
+    model = build_model(mech)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        ts, tp, t0, m, h, a, b = rng.uniform([0, 0, 0.07, 0, -0.05, 0.03, 0.03], [6.3, 0.4, 0.1, 1, 0.2, 0.08, 0.08])
+        s0, F1, M = rng.uniform([-0.02, -20, -1], [0.02, 20, 1])
+        T = rng.uniform(0, 30, 4)
+        w = np.array([-math.sin(ts), math.cos(ts), 0.0])
+        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        R = np.eye(3) + math.sin(tp) * W + (1 - math.cos(tp)) * W @ W
+        dirs = np.array([[0, 1, 0], [-1, 0, 0], [0, -1, 0], [1, 0, 0]], float)
+        es = np.array([math.cos(ts), math.sin(ts), 0.0])
+        p = s0 * es + [0, 0, t0]
+        force, moment = np.array([0, 0, -m * mech.gravity]), np.cross(R @ [0, 0, h], [0, 0, -m * mech.gravity])
+        for i in range(4):
+            rb = R @ (b * dirs[i])
+            v = a * dirs[i] - rb - p
+            force = force + T[i] * v / np.linalg.norm(v)
+            moment = moment + np.cross(rb, T[i] * v / np.linalg.norm(v))
+        F2 = mech.spring.rate * (mech.spring.free_length - t0)
+        want = np.concatenate([force - (F1 * es - F2 * np.array([0, 0, 1.0])), moment - M * w])
+        got = np.array(model.balance(ts, tp, t0, m, h, a, b, s0, F1, M, T)).ravel()
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_straight_spring__has_no_offset_or_loads(mech):
+    for method in ("closed-form", "ipopt"):
+        s = solve(mech, 0.7, 0.0, method=method)
+        assert s.status == "solved"
+        assert abs(s.s0) < 1e-15 and abs(s.F1) < 1e-12 and abs(s.M) < 1e-12
+        np.testing.assert_allclose(s.tensions, s.tensions[0], rtol=1e-12)
+
+
+def test_heavy_head_above_platform__balances_and_methods_agree(mech):
+    ts = _directions()
+    cf = solve_poses(mech, ts, 15 * DEG, mass=2.0, com_height=0.12)
+    ip = solve_poses(mech, ts, 15 * DEG, mass=2.0, com_height=0.12, method="ipopt")
+    assert cf.residual.max() <= 1e-9 and ip.residual.max() <= 1e-9
+    np.testing.assert_allclose(ip.tensions, cf.tensions, rtol=1e-8)
+    # The gravity couple m g h sin(theta_p) must change the answer against the same mass at o.
+    at_o = solve_poses(mech, ts, 15 * DEG, mass=2.0, com_height=0.0)
+    assert np.max(np.abs(at_o.tensions - cf.tensions)) > 0.1
+
+
+def test_s0_F1_M__do_not_depend_on_theta_s(mech):
+    sols = solve_poses(mech, _directions(), 12 * DEG, method="ipopt")
+    for name in ("s0", "F1", "M"):
+        v = getattr(sols, name)
+        assert np.ptp(v) <= 1e-9 * max(1.0, np.abs(v).max())
+
+
+def test_spring_past_buckling__is_reported_not_solved(mech):
+    weak = mech.replace(spring=mech.spring.__class__(**{**mech.spring.__dict__, "flexural_rigidity": 1e-3}))
+    for method in ("closed-form", "ipopt"):
+        s = solve(weak, 0.3, 10 * DEG, method=method)
+        assert s.status == "buckled" and not s.feasible
+        assert all(math.isnan(t) for t in s.tensions)
+
+
+def test_large_bend__needs_a_pushing_cable_and_is_infeasible(mech):
+    s = solve(mech, 0.0, 40 * DEG)
+    assert s.status == "solved" and min(s.tensions) < 0 and not s.feasible
+
+
+def test_bad_pose__raises_input_error(mech):
+    from neckopt import InputError
+    with pytest.raises(InputError, match="theta_p"):
+        solve(mech, 0.0, -0.1)
+    with pytest.raises(InputError, match="t0"):
+        solve(mech, 0.0, 0.1, t0=0.2)
+    with pytest.raises(InputError, match="closed form"):
+        solve(mech, 0.0, 0.1, model="elastica", method="closed-form")
