@@ -7,9 +7,12 @@ import yaml
 
 from . import spring
 from .config import ConfigError, InputError, Mechanism, load_config
-from .report import solution_text, solutions_csv, to_json, write_atomic
+from .report import (Progress, markdown_table, solution_text, solutions_csv, table, to_json,
+                     workspace_files, write_atomic, write_files)
 from .result import Solution, Solutions
 from .statics import METHODS, MODELS, solve, solve_poses
+from .study import run_study
+from .workspace import WorkspaceResult, analyse as workspace
 
 #: The paper prints beta0 = 0.2321 N m^2; its Table 1 with its own formula gives 0.2382.
 PAPER_BETA0 = 0.2321
@@ -36,6 +39,7 @@ def yaml_text(data: dict) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-__all__ = ["ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
+__all__ = ["run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
+           "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
            "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

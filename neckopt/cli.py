@@ -51,6 +51,20 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="with --poses: write the CSV here instead of stdout")
     s.add_argument("--json", action="store_true")
 
+    w = sub.add_parser("workspace", help="wrench-feasible workspace of one or more configs")
+    w.add_argument("configs", nargs="+", metavar="CONFIG")
+    w.add_argument("--grid", type=_grid, default=(72, 30), help="NSxNP (default 72x30)")
+    w.add_argument("--theta-p-max", type=float, help="largest bend, deg (default: config)")
+    w.add_argument("--t0", type=float, help="m (default: config)")
+    w.add_argument("--model", choices=api.MODELS, default="linear")
+    w.add_argument("--json", action="store_true")
+    w.add_argument("--out", help="write report.md, poses.csv, summary.json and figures here")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("run", help="run a study file from problems/")
+    r.add_argument("study")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
     c = sub.add_parser("config", help="print the resolved config and derived spring quantities")
     c.add_argument("config")
     c.add_argument("--json", action="store_true")
@@ -129,6 +143,43 @@ def _cmd_solve(args) -> int:
     return 0
 
 
+def _cmd_workspace(args) -> int:
+    if args.theta_p_max is not None and not 0 < args.theta_p_max < 90:
+        raise UsageError(f"--theta-p-max {args.theta_p_max:g}: expected a bend in (0, 90) deg")
+    mechs = [api.load_config(c) for c in args.configs]      # all inputs checked before any work
+    names = [m.name for m in mechs]
+    if args.out and len(set(names)) < len(names):
+        raise UsageError(f"--out with several configs needs distinct config names (have {', '.join(names)})")
+    results = []
+    for mech in mechs:
+        ws = api.workspace(mech, args.grid, model=args.model, t0=args.t0,
+                           theta_p_max=None if args.theta_p_max is None else math.radians(args.theta_p_max),
+                           progress=api.Progress(f"workspace {mech.name}", quiet=args.quiet))
+        results.append(ws)
+        if args.out:
+            folder = Path(args.out) if len(mechs) == 1 else Path(args.out) / mech.name
+            api.write_files(folder, api.workspace_files(ws))
+    summaries = [r.summary() for r in results]
+    header = ["config", "poses", "feasible", "fraction", "min T [N]", "max T [N]", "cont. min T", "cont. max T",
+              "limiting cable", "verdict"]
+    rows = [[s["config"], s["poses"], s["feasible"], f"{s['fraction']:.4f}", f"{s['min_tension']:.6g}",
+             f"{s['max_tension']:.6g}", f"{s['continuous_min_tension']:.6g}",
+             f"{s['continuous_max_tension']:.6g}", s["limiting_cable"], s["verdict"]] for s in summaries]
+    if args.out and len(mechs) > 1:
+        api.write_atomic(Path(args.out) / "comparison.md", "# Workspace comparison\n\n" + api.markdown_table(header, rows))
+    if args.json:
+        print(api.to_json(summaries[0] if len(summaries) == 1 else summaries), end="")
+    else:
+        print(api.table(header, rows), end="")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    for folder in api.run_study(args.study, quiet=args.quiet):
+        print(f"wrote {folder}")
+    return 0
+
+
 def _cmd_config(args) -> int:
     mech = api.load_config(args.config)
     info = api.describe(mech)
@@ -144,7 +195,7 @@ def _cmd_config(args) -> int:
     return 0
 
 
-COMMANDS = {"solve": _cmd_solve, "config": _cmd_config}
+COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "config": _cmd_config}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -339,3 +339,84 @@ def read_yaml(path: str | Path) -> Any:
 def load_config(path: str | Path) -> Mechanism:
     """Read and validate a mechanism config (see configs/gao2012.yaml)."""
     return mechanism_from_dict(read_yaml(path), str(path))
+
+
+# --- study files (problems/*.yaml) --------------------------------------------------------------
+
+PROBLEMS = ("workspace", "design", "suite")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study: which problem, on which config, with which settings, written where."""
+    source: Path
+    problem: str
+    config: Path | None
+    output: Path | None
+    model: str
+    settings: tuple            # sorted (key, value) pairs
+    studies: tuple[Path, ...] = ()
+
+    def setting(self, key: str, default: Any = None) -> Any:
+        return dict(self.settings).get(key, default)
+
+
+_STUDY_SETTINGS = {
+    "workspace": {"grid", "theta_p_max_deg", "t0"},
+    "design": {"objective", "measure", "start", "starts", "surface_grid"},
+    "suite": set(),
+}
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file; paths inside are relative to the file."""
+    path = Path(path)
+    raw = read_yaml(path)
+    where = str(path)
+    known = ("problem", "config", "output", "model", "settings", "studies", "description")
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: top level = {_fmt(raw)}: expected a mapping")
+    for key in raw:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise ConfigError(f"{where}: unknown key '{key}'{hint} (known: {', '.join(known)})")
+    problem = raw.get("problem")
+    if problem not in PROBLEMS:
+        raise ConfigError(f"{where}: problem = {_fmt(problem)}: expected one of {', '.join(PROBLEMS)}")
+    model = raw.get("model", "linear")
+    if model not in ("linear", "elastica"):
+        raise ConfigError(f"{where}: model = {_fmt(model)}: expected linear or elastica")
+    base = path.parent
+
+    def rel(key: str) -> Path | None:
+        value = raw.get(key)
+        if value is None:
+            return None
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: {key} = {_fmt(value)}: expected a path (relative to the study file)")
+        return (base / value).resolve()
+
+    settings = raw.get("settings", {}) or {}
+    if not isinstance(settings, dict):
+        raise ConfigError(f"{where}: settings = {_fmt(settings)}: expected a mapping")
+    allowed = _STUDY_SETTINGS[problem]
+    for key in settings:
+        if key not in allowed:
+            raise ConfigError(f"{where}: unknown key 'settings.{key}' for problem {problem} "
+                              f"(known: {', '.join(sorted(allowed)) or 'none'})")
+    studies = raw.get("studies", []) or []
+    if problem == "suite":
+        if not isinstance(studies, list) or not studies or not all(isinstance(s, str) for s in studies):
+            raise ConfigError(f"{where}: studies = {_fmt(studies)}: expected a list of study file paths")
+    else:
+        for key in ("config", "output"):
+            if raw.get(key) is None:
+                raise ConfigError(f"{where}: missing key '{key}'")
+    return Study(path.resolve(), problem, rel("config"), rel("output"), model,
+                 tuple(sorted((k, _freeze(v)) for k, v in settings.items())),
+                 tuple((base / s).resolve() for s in studies))
+
+
+def _freeze(v: Any) -> Any:
+    return tuple(_freeze(x) for x in v) if isinstance(v, list) else v

@@ -178,3 +178,21 @@ def build_elastica(mech: Mechanism, n: int | None = None) -> ElasticaModel:
                           [zsol[0], zsol[1], zsol[2], zsol[3], zsol[4], zsol[5:], r],
                           list(INPLANE), ["s0", "F1", "M", "S", "delta", "s", "r"])
     return ElasticaModel(n, spine, offnode, inplane, profile_fn)
+
+
+@functools.lru_cache(maxsize=32)
+def pose_tensions(mech: Mechanism, spine: str = "linear") -> ca.Function:
+    """(theta_s, theta_p, t0, m, h, a, b) -> T[4] (1x4), differentiable in every input.
+
+    Linear: the closed form. Elastica: the collocated in-plane Newton solve, whose derivatives
+    CasADi takes by the implicit function theorem.
+    """
+    model = build_model(mech)
+    sym = ca.SX.sym if spine == "linear" else ca.MX.sym    # a rootfinder lives in MX only
+    theta_s, theta_p, t0, m, h, a, b = pose = [sym(n) for n in POSE]
+    if spine == "linear":
+        s0, _, _, S, delta = model.linear_inplane(theta_p, t0, m, h, a, b)[:5]
+    else:
+        s0, _, _, S, delta = build_elastica(mech).inplane(theta_p, t0, m, h, a, b)[:5]
+    T, _ = model.tensions(theta_s, theta_p, t0, s0, S, delta, a, b)
+    return ca.Function(f"pose_tensions_{spine}", pose, [T], list(POSE), ["T"])

@@ -114,3 +114,132 @@ def solution_text(s: Solution) -> str:
         f"feasible  {'yes' if s.feasible else 'no'}",
     ]
     return "\n".join(lines) + "\n"
+
+
+class Progress:
+    """A one-line progress bar on stderr; silent when stderr is not a terminal or when quiet."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None):
+        import sys
+        self.stream = sys.stderr if stream is None else stream
+        self.enabled = not quiet and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.label = label
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        end = "\n" if done >= total else ""
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}{end}")
+        self.stream.flush()
+
+
+WORKSPACE_COLUMNS = (["theta_s_deg", "theta_p_deg", "theta_s", "theta_p", "s0", "F1", "M"]
+                     + [f"T{i}" for i in range(1, 5)] + [f"l{i}" for i in range(1, 5)]
+                     + [f"T{i}_min" for i in range(1, 5)] + [f"T{i}_max" for i in range(1, 5)]
+                     + ["residual", "status", "equilibrium", "feasible", "limiting_cable", "margin"])
+
+
+def workspace_csv(ws) -> str:
+    n = ws.nominal
+    feas, lim, margin = ws.feasible, ws.limiting_cable, ws.margin
+    rows = ([_num(math.degrees(n.theta_s[k])), _num(math.degrees(n.theta_p[k])), _num(n.theta_s[k]),
+             _num(n.theta_p[k]), _num(n.s0[k]), _num(n.F1[k]), _num(n.M[k])]
+            + [_num(v) for v in n.tensions[k]] + [_num(v) for v in n.lengths[k]]
+            + [_num(v) for v in ws.low[k]] + [_num(v) for v in ws.high[k]]
+            + [_num(n.residual[k]), str(n.status[k]), str(bool(ws.equilibrium[k])).lower(),
+               str(bool(feas[k])).lower(), str(int(lim[k])), _num(margin[k])]
+            for k in range(len(n)))
+    return csv_text(WORKSPACE_COLUMNS, rows)
+
+
+def workspace_files(ws) -> dict[str, bytes | str]:
+    """Every file of a workspace report, by name (written together by write_files)."""
+    from . import figures
+    s = ws.summary()
+    ns, np_ = len(ws.theta_s), len(ws.theta_p)
+    grid = lambda a: a.reshape(np_, ns, *a.shape[1:])     # noqa: E731  (theta_p rows, theta_s columns)
+    name = ws.mechanism.name
+    T, L = grid(ws.nominal.tensions), grid(ws.nominal.lengths)
+    j = int(np.argmin(np.abs(ws.theta_p - math.radians(20)))) if ws.theta_p[-1] >= math.radians(20) else np_ - 1
+    files: dict[str, bytes | str] = {
+        "summary.json": to_json(s),
+        "poses.csv": workspace_csv(ws),
+        "feasibility.png": figures.polar_margin(ws.theta_s, ws.theta_p, grid(ws.margin), grid(ws.feasible),
+                                                f"{name}: margin over the payload set ({ws.model})"),
+        "cables.png": figures.cable_surfaces(ws.theta_s, ws.theta_p, T, L,
+                                             f"{name}: cable lengths and tensions, nominal payload (Fig. 6)"),
+        "cables_fixed_bend.png": figures.cable_curves(ws.theta_s, T[j], L[j], ws.theta_p[j],
+                                                      f"{name}: nominal payload (Fig. 7)"),
+        "tension_measures.png": figures.sum_max_maps(ws.theta_s, ws.theta_p, T,
+                                                     f"{name}: T_sum and T_max, nominal payload (Fig. 8)"),
+    }
+    files["report.md"] = workspace_markdown(ws, s)
+    return files
+
+
+def _fmt(x, spec=".6g"):
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def workspace_markdown(ws, s: dict) -> str:
+    from . import __version__
+    m = ws.mechanism
+    lim = m.limits
+    cmin, cmax = s["continuous"]["min_tension"], s["continuous"]["max_tension"]
+    rows = [
+        ["poses (grid)", f"{s['poses']} = {s['grid'][0]} x {s['grid'][1]}"],
+        ["feasible", f"{s['feasible']} ({100 * s['fraction']:.2f} %)"],
+        ["no equilibrium for some payload", s["no_equilibrium"]],
+        ["min tension (grid)", f"{_fmt(s['min_tension'])} N, cable {s['min_tension_at']['cable']} at "
+                               f"θs = {s['min_tension_at']['theta_s_deg']:.2f}°, θp = {s['min_tension_at']['theta_p_deg']:.2f}°"],
+        ["max tension (grid)", f"{_fmt(s['max_tension'])} N, cable {s['max_tension_at']['cable']} at "
+                               f"θs = {s['max_tension_at']['theta_s_deg']:.2f}°, θp = {s['max_tension_at']['theta_p_deg']:.2f}°"],
+        ["min tension (continuous)", f"{_fmt(cmin['tension'])} N, cable {cmin['cable']} at θs = "
+                                     f"{cmin['theta_s_deg']:.3f}°, θp = {cmin['theta_p_deg']:.3f}°, m = {cmin['mass']:.4g} kg, h = {cmin['com_height']:.4g} m"],
+        ["max tension (continuous)", f"{_fmt(cmax['tension'])} N, cable {cmax['cable']} at θs = "
+                                     f"{cmax['theta_s_deg']:.3f}°, θp = {cmax['theta_p_deg']:.3f}°, m = {cmax['mass']:.4g} kg, h = {cmax['com_height']:.4g} m"],
+        ["verdict", f"**{s['verdict']}**" + ("" if s["certified"] else
+                                               " (the continuous extremes cross a limit the grid respects)")],
+        ["worst pose", f"θs = {s['worst_pose']['theta_s_deg']:.2f}°, θp = {s['worst_pose']['theta_p_deg']:.2f}°, "
+                       f"cable {s['worst_pose']['cable']}, margin {_fmt(s['worst_pose']['margin'])} N"],
+        ["limiting cables of infeasible poses", ", ".join(f"cable {c}: {n}" for c, n in
+                                                       s["limiting_cables_of_infeasible"].items()) or "none"],
+    ]
+    st = s["stats"]
+    text = [f"# Workspace report: {m.name}", "",
+            f"Model **{ws.model}** ({st['method']}), t0 = {ws.t0:g} m, θp ∈ (0, {s['theta_p_max_deg']:g}°], "
+            f"payload set m ∈ [{m.payload.mass[0]:g}, {m.payload.mass[1]:g}] kg, "
+            f"h ∈ [{m.payload.com_height[0]:g}, {m.payload.com_height[1]:g}] m, "
+            f"tension limits [{lim.tension_min:g}, {'∞' if lim.tension_max is None else format(lim.tension_max, 'g')}] N.",
+            "", "A pose is feasible when, for every payload in the set, the equilibrium exists and every "
+            "tension is within the limits. The extremes over the payload set come from a 3 × 3 box grid "
+            "polished by IPOPT; the continuous extremes from a local IPOPT search over (θs, θp, m, h) "
+            "started at the grid's worst poses.", "",
+            markdown_table(["quantity", "value"], rows), "",
+            "## Figures", "",
+            "![feasibility](feasibility.png)", "",
+            "Margin to the nearer tension limit (green: inside, red: outside; hatched: infeasible).", "",
+            "![cables](cables.png)", "", "![cables at a fixed bend](cables_fixed_bend.png)", "",
+            "![T_sum and T_max](tension_measures.png)", "",
+            "## Solver statistics", "", "```", to_json(st).strip(), "```", "",
+            "## Provenance", "",
+            f"neckopt {__version__}; config `{m.source}`, hash `{m.digest}`. Resolved config:", "",
+            "```yaml", _yaml(m.as_dict()).strip(), "```", ""]
+    return "\n".join(text)
+
+
+def _yaml(data) -> str:
+    import yaml
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+
+
+def write_files(out_dir: str | Path, files: dict[str, bytes | str]) -> list[Path]:
+    """Write a report's files, each atomically; the folder is created as needed."""
+    out = Path(out_dir)
+    written = []
+    for name, data in files.items():
+        write_atomic(out / name, data)
+        written.append(out / name)
+    return written

@@ -1,0 +1,94 @@
+"""Figures (matplotlib, Agg): workspace maps and the paper's Figs. 6-8. Each returns PNG bytes."""
+from __future__ import annotations
+
+import io
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _closed(ts, Z):
+    """Append theta_s = 2 pi so maps close around the circle."""
+    return np.append(ts, 2 * np.pi), np.concatenate([Z, Z[:, :1]], axis=1)
+
+
+def polar_margin(ts, tp, margin, feasible, title) -> bytes:
+    """Margin to the nearer tension limit over the workspace; hatched where infeasible."""
+    fig, ax = plt.subplots(subplot_kw={"projection": "polar"}, figsize=(6.4, 5.4))
+    T, Z = _closed(ts, margin)
+    _, F = _closed(ts, feasible.astype(float))
+    R = np.degrees(tp)
+    lim = np.nanmax(np.abs(Z)) or 1.0
+    mesh = ax.pcolormesh(T, R, Z, cmap="RdYlGn", vmin=-lim, vmax=lim, shading="nearest")
+    if (F < 0.5).any():
+        ax.contourf(T, R, F, levels=[-0.5, 0.5], colors="none", hatches=["xx"])
+    fig.colorbar(mesh, ax=ax, pad=0.1, label="margin to the nearer tension limit [N]")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("θs (angle) / θp [deg] (radius)")
+    return _png(fig)
+
+
+def cable_surfaces(ts, tp, tensions, lengths, title) -> bytes:
+    """Per-cable length and tension maps over (θs, θp): the paper's Fig. 6."""
+    fig, axes = plt.subplots(4, 2, figsize=(10, 12), sharex=True, sharey=True)
+    for i in range(4):
+        for col, (data, label, cmap) in enumerate(((lengths[:, :, i] * 1e3, f"l{i + 1} [mm]", "viridis"),
+                                                    (tensions[:, :, i], f"T{i + 1} [N]", "magma"))):
+            ax = axes[i, col]
+            m = ax.pcolormesh(np.degrees(ts), np.degrees(tp), data, shading="nearest", cmap=cmap)
+            fig.colorbar(m, ax=ax, label=label)
+            ax.set_ylabel("θp [deg]")
+    for ax in axes[-1]:
+        ax.set_xlabel("θs [deg]")
+    fig.suptitle(title)
+    return _png(fig)
+
+
+def cable_curves(ts, tensions, lengths, theta_p, title) -> bytes:
+    """Lengths and tensions against θs at one bend: the paper's Fig. 7."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for i in range(4):
+        a1.plot(np.degrees(ts), lengths[:, i] * 1e3, label=f"cable {i + 1}")
+        a2.plot(np.degrees(ts), tensions[:, i], label=f"cable {i + 1}")
+    a1.set(xlabel="θs [deg]", ylabel="length [mm]", title=f"cable lengths, θp = {math.degrees(theta_p):.1f}°")
+    a2.set(xlabel="θs [deg]", ylabel="tension [N]", title=f"cable tensions, θp = {math.degrees(theta_p):.1f}°")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    return _png(fig)
+
+
+def sum_max_maps(ts, tp, tensions, title) -> bytes:
+    """T_sum and T_max over (θs, θp): the paper's Fig. 8."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, data, label in ((axes[0], tensions.sum(axis=2), "T_sum [N]"),
+                            (axes[1], tensions.max(axis=2), "T_max [N]")):
+        m = ax.pcolormesh(np.degrees(ts), np.degrees(tp), data, shading="nearest", cmap="magma")
+        fig.colorbar(m, ax=ax, label=label)
+        ax.set(xlabel="θs [deg]", ylabel="θp [deg]", title=label.split()[0])
+    fig.suptitle(title)
+    return _png(fig)
+
+
+def objective_surface(A, B, G, optimum, title, label) -> bytes:
+    """g(a, b) over the design box with the optimum marked: the paper's Figs. 9-10."""
+    fig, ax = plt.subplots(figsize=(6, 5))
+    m = ax.contourf(A * 1e3, B * 1e3, G, levels=30, cmap="viridis")
+    ax.contour(A * 1e3, B * 1e3, G, levels=12, colors="k", linewidths=0.4, alpha=0.5)
+    fig.colorbar(m, ax=ax, label=label)
+    ax.plot(optimum[0] * 1e3, optimum[1] * 1e3, "r*", ms=14, label="optimum")
+    ax.set(xlabel="base radius a [mm]", ylabel="platform radius b [mm]", title=title)
+    ax.legend()
+    return _png(fig)
