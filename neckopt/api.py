@@ -11,6 +11,7 @@ from .report import (Progress, markdown_table, solution_text, solutions_csv, tab
                      workspace_files, write_atomic, write_files)
 from .result import Solution, Solutions
 from .statics import METHODS, MODELS, solve, solve_poses
+from .design import DesignResult, design, design_files, scan as design_scan
 from .study import run_study
 from .workspace import WorkspaceResult, analyse as workspace
 
@@ -39,7 +40,7 @@ def yaml_text(data: dict) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-__all__ = ["run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
+__all__ = ["DesignResult", "design", "design_files", "design_scan", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
            "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
            "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

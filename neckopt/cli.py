@@ -61,6 +61,14 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", help="write report.md, poses.csv, summary.json and figures here")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    d = sub.add_parser("design", help="optimal anchor radii (a, b)")
+    d.add_argument("config")
+    d.add_argument("--objective", choices=("average", "minmax"), required=True)
+    d.add_argument("--measure", choices=("sum", "max"), required=True)
+    d.add_argument("--model", choices=api.MODELS, default="linear")
+    d.add_argument("--json", action="store_true")
+    d.add_argument("--out", help="write report.md, summary.json and surface.png here")
+
     r = sub.add_parser("run", help="run a study file from problems/")
     r.add_argument("study")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -174,6 +182,24 @@ def _cmd_workspace(args) -> int:
     return 0
 
 
+def _cmd_design(args) -> int:
+    mech = api.load_config(args.config)
+    res = api.design(mech, args.objective, args.measure, args.model)
+    if args.out:
+        n = 41 if args.objective == "average" else 11
+        api.write_files(args.out, api.design_files(res, mech, api.design_scan(mech, args.objective,
+                                                                              args.measure, args.model, n)))
+    if args.json:
+        print(api.to_json(res.to_dict()), end="")
+    else:
+        print(f"{args.objective} T_{args.measure}: a* = {res.a:.6f} m, b* = {res.b:.6f} m, "
+              f"value {res.value:.6f} N ({res.status}, {res.iterations} iterations, {res.seconds:.2f} s)")
+    if res.status not in ("solved", "acceptable"):
+        print(f"neckopt design: {args.objective}/{args.measure} on {args.config}: {res.status}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_run(args) -> int:
     for folder in api.run_study(args.study, quiet=args.quiet):
         print(f"wrote {folder}")
@@ -195,7 +221,7 @@ def _cmd_config(args) -> int:
     return 0
 
 
-COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "config": _cmd_config}
+COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "design": _cmd_design, "config": _cmd_config}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,408 @@
+"""Optimal cable placement (paper section 4): choose the anchor radii (a, b).
+
+Workspace W = {theta_s in [0, 2 pi), theta_p in (0, theta_p_max]} at the config's t0 and nominal
+payload; measures T_sum = sum T_i and T_max = max T_i; subject to the config's bounds on a, b and
+tension_min <= T_i (<= tension_max) (29).
+
+The mechanism is invariant under 90-degree turns and under theta_s -> -theta_s, so W reduces
+exactly to theta_s in [0, pi/4]; there cable 4 (the one the bend points at) carries T_max, so
+both measures are smooth on the reduced domain.
+
+* average: Gauss-Legendre in theta_s on [0, pi/4] x Gauss-Legendre in theta_p (spectral for these
+  smooth integrands), exact derivatives, IPOPT over (a, b).
+* minmax: epigraph min z s.t. measure(pose_k) <= z over an active set, grown by the exchange
+  method (fine grid + continuous local search for the worst pose) until the continuous maximum
+  is within 1e-6 relative of z.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .config import Mechanism
+from .model import pose_tensions
+from .problem import merge_options
+
+OBJECTIVES = ("average", "minmax")
+MEASURES = ("sum", "max")
+PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
+_OPTS = merge_options({"ipopt.tol": 1e-10, "ipopt.max_iter": 300, "ipopt.bound_relax_factor": 0.0})
+_SCALE = 0.01          # design variables are a / 1 cm, b / 1 cm: order one
+EXCHANGE_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    objective: str
+    measure: str
+    model: str
+    a: float
+    b: float
+    value: float
+    start: tuple[float, float]
+    start_value: float
+    status: str
+    iterations: int
+    seconds: float
+    starts: tuple = ()            # (start, (a, b), value, status, iterations) of every start
+    active_poses: tuple = ()      # minmax: the active (theta_s, theta_p) poses
+    certified_max: float | None = None
+    exchange_rounds: int = 0
+    near_optimal: dict = field(default_factory=dict)
+    quadrature: tuple[int, int] = (0, 0)
+
+    def to_dict(self) -> dict:
+        return {"a": self.a, "b": self.b, "value": self.value, "objective": self.objective,
+                "measure": self.measure, "model": self.model, "status": self.status,
+                "iterations": self.iterations, "seconds": self.seconds,
+                "start": list(self.start), "start_value": self.start_value,
+                "starts": [{"start": list(s), "start_value": v0, "a": ab[0], "b": ab[1], "value": v,
+                            "status": st, "iterations": it} for s, ab, v, st, it, v0 in self.starts],
+                "active_poses": [{"theta_s": p[0], "theta_p": p[1], "theta_s_deg": math.degrees(p[0]),
+                                  "theta_p_deg": math.degrees(p[1])} for p in self.active_poses],
+                "certified_max": self.certified_max, "exchange_rounds": self.exchange_rounds,
+                "near_optimal": self.near_optimal, "quadrature": list(self.quadrature)}
+
+
+def gauss_legendre(n: int, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of n-point Gauss-Legendre on [lo, hi], weights normalised to sum 1."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return lo + (hi - lo) * (x + 1) / 2, w / w.sum()
+
+
+def quadrature(mech: Mechanism, ns: int, np_: int):
+    """Tensor nodes (theta_s, theta_p) on the reduced workspace and their averaging weights."""
+    s, ws = gauss_legendre(ns, 0.0, math.pi / 4)
+    p, wp = gauss_legendre(np_, 0.0, mech.theta_p_max)
+    S, P = np.meshgrid(s, p, indexing="ij")
+    return S.ravel(), P.ravel(), np.outer(ws, wp).ravel()
+
+
+def _tensions(mech, model, ts, tp, a, b):
+    """T at the poses (ts, tp) for symbolic or numeric (a, b): 4 x N."""
+    n = len(ts)
+    m, h = mech.payload.nominal
+    f = pose_tensions(mech, model).map(n)
+    T = f(ca.DM(ts).T, ca.DM(tp).T, mech.t0, m, h, a, b)
+    return ca.reshape(T, 4, n)
+
+
+def _measure(T, measure):
+    return ca.sum1(T) if measure == "sum" else T[3, :]
+
+
+def _limits(mech, T):
+    """Rows of tension-limit constraints on T (4 x N) with their bounds."""
+    lo = np.full(T.numel(), mech.limits.tension_min)
+    hi = np.full(T.numel(), np.inf if mech.limits.tension_max is None else mech.limits.tension_max)
+    return ca.vec(T), lo, hi
+
+
+@functools.lru_cache(maxsize=16)
+def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes: tuple = (16, 16)):
+    """(solver, objective Function g(a, b)) of the min-average problem, built once."""
+    ts, tp, w = quadrature(mech, *nodes)
+    x = ca.MX.sym("x", 2)
+    a, b = x[0] * _SCALE, x[1] * _SCALE
+    T = _tensions(mech, model, ts, tp, a, b)
+    g = ca.dot(ca.DM(w), _measure(T, measure).T)
+    con, lo, hi = _limits(mech, T)
+    solver = ca.nlpsol("design_average", "ipopt", {"x": x, "f": g, "g": con}, _OPTS)
+    ab = ca.MX.sym("ab", 2)
+    objective = ca.Function("g_average", [ab], [ca.substitute(g, x, ab / _SCALE)])
+    return solver, objective, (lo, hi)
+
+
+def average_objective(mech: Mechanism, measure: str, model: str = "linear", nodes=(16, 16)) -> ca.Function:
+    """g_ave(a, b) as a casadi.Function of [a, b] (metres)."""
+    return average_problem(mech, measure, model, tuple(nodes))[1]
+
+
+def _bounds(mech):
+    lo = np.array([mech.base_radius_bounds[0], mech.platform_radius_bounds[0]]) / _SCALE
+    hi = np.array([mech.base_radius_bounds[1], mech.platform_radius_bounds[1]]) / _SCALE
+    return lo, hi
+
+
+def _status(stats) -> str:
+    ret = stats["return_status"]
+    return {"Solve_Succeeded": "solved", "Solved_To_Acceptable_Level": "acceptable"}.get(ret, f"failed ({ret})")
+
+
+def design_average(mech, measure, model="linear", starts=PAPER_STARTS, nodes=(16, 16)) -> DesignResult:
+    t = time.perf_counter()
+    solver, objective, (lo, hi) = average_problem(mech, measure, model, tuple(nodes))
+    lbx, ubx = _bounds(mech)
+    runs = []
+    for start in starts:
+        sol = solver(x0=np.array(start) / _SCALE, lbx=lbx, ubx=ubx, lbg=lo, ubg=hi)
+        st = solver.stats()
+        ab = tuple(float(v) * _SCALE for v in np.array(sol["x"]).ravel())
+        runs.append((tuple(start), ab, float(sol["f"]), _status(st), int(st["iter_count"]),
+                     float(objective(start))))
+    best = min((r for r in runs if r[3] in ("solved", "acceptable")), key=lambda r: r[2], default=runs[0])
+    return DesignResult("average", measure, model, best[1][0], best[1][1], best[2], best[0], best[5],
+                        best[3], best[4], round(time.perf_counter() - t, 3), tuple(runs),
+                        quadrature=tuple(nodes))
+
+
+# --- min-max: epigraph + exchange ----------------------------------------------------------------
+
+def _check_grid(mech, ns=46, np_=40):
+    s = np.linspace(0, math.pi / 4, ns)
+    p = mech.theta_p_max * np.arange(1, np_ + 1) / np_
+    S, P = np.meshgrid(s, p, indexing="ij")
+    return S.ravel(), P.ravel()
+
+
+def measure_values(mech, measure, model, ts, tp, a, b) -> np.ndarray:
+    """The true measure (max over all four cables for T_max) at numeric poses and design."""
+    T = np.array(_tensions(mech, model, np.asarray(ts, float), np.asarray(tp, float), a, b))
+    return T.sum(axis=0) if measure == "sum" else T.max(axis=0)
+
+
+@functools.lru_cache(maxsize=16)
+def _worst_pose_solver(mech, measure, model):
+    """Local maximisation of one cable's tension (or T_sum) over (theta_s, theta_p) at fixed (a, b)."""
+    z = ca.MX.sym("z", 2)
+    p = ca.MX.sym("p", 6)        # a, b, weights w1..w4
+    m, h = mech.payload.nominal
+    T = pose_tensions(mech, model)(z[0], z[1], mech.t0, m, h, p[0], p[1])
+    return ca.nlpsol("worst_pose", "ipopt", {"x": z, "p": p, "f": -(T @ p[2:])}, _OPTS)
+
+
+def _continuous_max(mech, measure, model, a, b, ts, tp, values, starts=3):
+    solver = _worst_pose_solver(mech, measure, model)
+    best = (float(values.max()), float(ts[values.argmax()]), float(tp[values.argmax()]))
+    dts, dtp = math.pi / 4 / 45, mech.theta_p_max / 40
+    for k in np.argsort(-values)[:starts]:
+        T = np.array(_tensions(mech, model, [ts[k]], [tp[k]], a, b)).ravel()
+        w = np.ones(4) if measure == "sum" else np.eye(4)[int(T.argmax())]
+        sol = solver(x0=[ts[k], tp[k]], p=[a, b, *w],
+                     lbx=[max(ts[k] - dts, 0.0), max(tp[k] - dtp, 1e-6)],
+                     ubx=[min(ts[k] + dts, math.pi / 4), min(tp[k] + dtp, mech.theta_p_max)])
+        z = np.array(sol["x"]).ravel()
+        v = float(measure_values(mech, measure, model, [z[0]], [z[1]], a, b)[0])
+        if v > best[0]:
+            best = (v, float(z[0]), float(z[1]))
+    return best
+
+
+def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds=20) -> DesignResult:
+    t = time.perf_counter()
+    cts, ctp = _check_grid(mech)
+    runs, details = [], []
+    for start in starts:
+        active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max)]
+        x0 = np.array([*start]) / _SCALE
+        z0 = float(measure_values(mech, measure, model, cts, ctp, *start).max())
+        iters, rounds, status = 0, 0, "failed"
+        ab, z = tuple(start), z0
+        for rounds in range(1, max_rounds + 1):
+            sol, st = _epigraph(mech, measure, model, active, x0, z)
+            iters += int(st["iter_count"])
+            status = _status(st)
+            x = np.array(sol["x"]).ravel()
+            ab, z = (x[0] * _SCALE, x[1] * _SCALE), float(x[2])
+            vals = measure_values(mech, measure, model, cts, ctp, *ab)
+            worst = _continuous_max(mech, measure, model, *ab, cts, ctp, vals)
+            violation = _limit_violation(mech, model, cts, ctp, ab)
+            if status not in ("solved", "acceptable") or (
+                    worst[0] <= z * (1 + EXCHANGE_RTOL) and not violation.any()):
+                break
+            new = [(float(cts[k]), float(ctp[k])) for k in np.argsort(-vals)[:2]] + [(worst[1], worst[2])]
+            new += [(float(cts[k]), float(ctp[k])) for k in np.argsort(-violation)[:2] if violation[k] > 0]
+            active += [p for p in new if p not in active]
+            x0 = x[:2]
+        runs.append((tuple(start), (float(ab[0]), float(ab[1])), z, status, iters, z0))
+        details.append((tuple(active), worst[0], rounds, z0))
+    i = min(range(len(runs)), key=lambda k: runs[k][2] if runs[k][3] in ("solved", "acceptable") else np.inf)
+    best, (active, cmax, rounds, z0) = runs[i], details[i]
+    return DesignResult("minmax", measure, model, best[1][0], best[1][1], best[2], best[0], z0, best[3],
+                        best[4], round(time.perf_counter() - t, 3), tuple(runs), active, cmax, rounds)
+
+
+def _limit_violation(mech, model, ts, tp, ab, tol=1e-9) -> np.ndarray:
+    """How far each check pose's tensions fall outside the limits (0 where inside), N."""
+    T = np.array(_tensions(mech, model, ts, tp, *ab))
+    v = np.maximum(mech.limits.tension_min - T.min(axis=0), 0.0)
+    if mech.limits.tension_max is not None:
+        v = np.maximum(v, T.max(axis=0) - mech.limits.tension_max)
+    return np.where(v > tol, v, 0.0)
+
+
+def _epigraph(mech, measure, model, active, x0, z0):
+    """min z over (a, b, z) s.t. measure(pose_k) <= z and the tension limits at the active poses."""
+    ts, tp = (np.array(v) for v in zip(*active))
+    x = ca.MX.sym("x", 3)
+    a, b, z = x[0] * _SCALE, x[1] * _SCALE, x[2]
+    T = _tensions(mech, model, ts, tp, a, b)
+    epi = ca.vec(ca.sum1(T) - z) if measure == "sum" else ca.vec(T - z)
+    lim, lo, hi = _limits(mech, T)
+    g = ca.vertcat(epi, lim)
+    solver = ca.nlpsol("design_minmax", "ipopt", {"x": x, "f": z, "g": g}, _OPTS)
+    lbx, ubx = _bounds(mech)
+    sol = solver(x0=[*x0, z0], lbx=[*lbx, -np.inf], ubx=[*ubx, np.inf],
+                 lbg=np.concatenate([np.full(epi.numel(), -np.inf), lo]),
+                 ubg=np.concatenate([np.zeros(epi.numel()), hi]))
+    return sol, solver.stats()
+
+
+def minmax_objective(mech, measure, model, a, b) -> float:
+    """g_max(a, b) on the check grid refined by the continuous search."""
+    cts, ctp = _check_grid(mech)
+    vals = measure_values(mech, measure, model, cts, ctp, a, b)
+    return _continuous_max(mech, measure, model, a, b, cts, ctp, vals)[0]
+
+
+def scan(mech, objective, measure, model="linear", n=11):
+    """g(a, b) on an n x n grid of the design box: (A, B, G)."""
+    A, B = np.meshgrid(np.linspace(*mech.base_radius_bounds, n), np.linspace(*mech.platform_radius_bounds, n),
+                       indexing="ij")
+    if objective == "average":
+        g = average_objective(mech, measure, model)
+        G = np.array(g.map(A.size)(ca.DM(np.vstack([A.ravel(), B.ravel()])))).reshape(A.shape)
+    else:
+        G = np.array([minmax_objective(mech, measure, model, a, b)
+                      for a, b in zip(A.ravel(), B.ravel())]).reshape(A.shape)
+    return A, B, G
+
+
+def near_optimal_region(A, B, G, value, rtol=1e-4) -> dict:
+    """The part of a scanned design box within rtol of the optimum value."""
+    inside = G <= value * (1 + rtol)
+    if not inside.any():
+        return {"rtol": rtol, "points": 0}
+    return {"rtol": rtol, "points": int(inside.sum()), "of": int(G.size),
+            "a_range": [float(A[inside].min()), float(A[inside].max())],
+            "b_range": [float(B[inside].min()), float(B[inside].max())]}
+
+
+def design(mech: Mechanism, objective: str, measure: str, model: str = "linear",
+           starts=PAPER_STARTS, scan_points: int = 11) -> DesignResult:
+    """Optimal (a, b) for an objective ('average'|'minmax') and measure ('sum'|'max')."""
+    from .config import InputError
+    if objective not in OBJECTIVES:
+        raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
+    if measure not in MEASURES:
+        raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
+    # Some objectives are flat along long valleys: add the best point of a coarse scan as a start.
+    A, B, G = scan(mech, objective, measure, model, scan_points if objective == "average" else 6)
+    k = np.unravel_index(np.argmin(G), G.shape)
+    all_starts = tuple(starts) + ((float(A[k]), float(B[k])),)
+    if objective == "average":
+        res = design_average(mech, measure, model, all_starts)
+    else:
+        res = design_minmax(mech, measure, model, all_starts)
+    if objective == "average":
+        A, B, G = scan(mech, objective, measure, model, 41)
+    region = near_optimal_region(A, B, G, res.value)
+    return dataclasses.replace(res, near_optimal=region)
+
+
+def run_for_start(res: DesignResult, start) -> tuple:
+    """The run of a multi-start result that began at `start`."""
+    return next(r for r in res.starts if np.allclose(r[0], start))
+
+
+#: The paper's Tables 2 (average) and 3 (min-max): (start value, (a*, b*), stop value, steps).
+PAPER_TABLES = {
+    ("average", "sum", (0.05, 0.06)): (70.0967, (0.0333, 0.03), 69.2773, 5),
+    ("average", "sum", (0.06, 0.05)): (70.0967, (0.0333, 0.03), 69.2773, 7),
+    ("average", "max", (0.05, 0.06)): (17.5242, (0.0333, 0.03), 17.3193, 7),
+    ("average", "max", (0.06, 0.05)): (17.3932, (0.0333, 0.03), 17.3193, 6),
+    ("minmax", "sum", (0.05, 0.06)): (72.6832, (0.0392, 0.03), 70.8045, 7),
+    ("minmax", "sum", (0.06, 0.05)): (71.0266, (0.0392, 0.03), 70.8045, 7),
+    ("minmax", "max", (0.05, 0.06)): (25.6046, (0.08, 0.0747), 23.2142, 9),
+    ("minmax", "max", (0.06, 0.05)): (25.0912, (0.08, 0.0747), 23.2142, 9),
+}
+
+DIFFERENCES = """\
+Why our numbers differ from the paper's (SPEC 3, checked independently):
+
+* **beta0.** The paper prints beta0 = 0.2321 N m^2; its own Table 1 with its own formula gives
+  0.2382 N m^2, which neckopt uses (a config may override it with `spring.flexural_rigidity`).
+* **The tables do not follow from the paper's own equations.** Our tensions satisfy all six balance
+  components to ~1e-14 N; at the start points they give an average T_sum of about 69.2-69.4 N
+  where the paper prints 70.0967 for both starts, and an average T_max of about 19.8 N where it
+  prints 17.5242 = 70.0967 / 4 (a hint that the original code divided T_sum by four instead of
+  taking the largest tension). The paper's average-T_max optimum (0.0333, 0.03) is its
+  average-T_sum optimum again, consistent with that bug.
+* **Flat objectives.** Min-average T_sum varies by about 0.01 % along a long valley close to the
+  diagonal a = b, from about (0.031, 0.030) to (0.080, 0.079) m (see the near-optimal region and
+  the surface figure): a local method stops at either end depending on its start, which is why
+  neckopt adds the best point of a coarse scan of the box to the starts.
+* **Quadrature and the max.** We integrate exactly-reduced (90-degree and mirror symmetry) smooth
+  integrands by Gauss-Legendre (converged to ~1e-15) and certify min-max values by a continuous
+  search, where the paper used adaptive Simpson and a discrete grid.
+* **g.** We use g = 9.81 m/s^2; the paper does not state it.
+"""
+
+
+def design_files(res: DesignResult, mech: Mechanism, surface=None) -> dict:
+    """summary.json, report.md and (with a scanned surface) surface.png of a design result."""
+    from . import figures
+    from .report import markdown_table, to_json
+    files = {"summary.json": to_json(res.to_dict())}
+    name = f"{'min-average' if res.objective == 'average' else 'min-max'} T_{res.measure}"
+    rows = [[f"({s[0]:g}, {s[1]:g})", f"{v0:.6f}", f"({ab[0]:.5f}, {ab[1]:.5f})", f"{v:.6f}", st, it]
+            for s, ab, v, st, it, v0 in res.starts]
+    text = [f"# Design: {name} ({res.model} model), {mech.name}", "",
+            f"Optimum **a\\* = {res.a:.6f} m, b\\* = {res.b:.6f} m**, value **{res.value:.6f} N** "
+            f"(status {res.status}, {res.iterations} IPOPT iterations, {res.seconds:.2f} s).", ""]
+    if res.objective == "minmax":
+        text += [f"Certified maximum over the continuous workspace: {res.certified_max:.8f} N after "
+                 f"{res.exchange_rounds} exchange round(s); active poses (θs, θp) in degrees: "
+                 + ", ".join(f"({math.degrees(p[0]):.2f}, {math.degrees(p[1]):.2f})" for p in res.active_poses), ""]
+    else:
+        text += [f"Quadrature: {res.quadrature[0]} x {res.quadrature[1]} Gauss–Legendre nodes on the "
+                 "symmetry-reduced workspace θs ∈ [0, π/4], θp ∈ [0, θp_max].", ""]
+    reg = res.near_optimal
+    if reg.get("points"):
+        text += [f"Designs within {100 * reg['rtol']:.2g} % of the optimum on the scanned grid: "
+                 f"{reg['points']} of {reg['of']}, a ∈ [{reg['a_range'][0]:.4f}, {reg['a_range'][1]:.4f}] m, "
+                 f"b ∈ [{reg['b_range'][0]:.4f}, {reg['b_range'][1]:.4f}] m.", ""]
+    text += ["## Starts", "", markdown_table(["start (a, b) [m]", "start value [N]", "final (a, b) [m]",
+                                              "stop value [N]", "status", "iterations"], rows), ""]
+    paper = [(k[2], v) for k, v in PAPER_TABLES.items() if k[:2] == (res.objective, res.measure)]
+    if paper and res.model == "linear":
+        prow = []
+        for start, (v0, ab, v, steps) in paper:
+            ours = next((r for r in res.starts if np.allclose(r[0], start)), None)
+            if ours is not None:
+                prow.append([f"({start[0]:g}, {start[1]:g})", f"{v0:g} / {ours[5]:.4f}",
+                             f"({ab[0]:g}, {ab[1]:g}) / ({ours[1][0]:.4f}, {ours[1][1]:.4f})",
+                             f"{v:g} / {ours[2]:.4f}", f"{steps} / {ours[4]}"])
+        if prow:
+            text += ["## The paper beside ours (paper / neckopt)", "",
+                     markdown_table(["start", "start value", "final (a*, b*)", "stop value", "steps"], prow), "",
+                     DIFFERENCES, ""]
+    if surface is not None:
+        A, B, G = surface
+        files["surface.png"] = figures.objective_surface(A, B, G, (res.a, res.b), f"{name}: g(a, b)",
+                                                         f"g [N] ({name})")
+        text += ["![objective surface](surface.png)", ""]
+    text += [f"Config `{mech.source}`, hash `{mech.digest}`.", ""]
+    files["report.md"] = "\n".join(text)
+    return files
+
+
+def run_design_study(study, mech: Mechanism, quiet: bool = False) -> list:
+    from .config import ConfigError
+    from .report import write_files
+    objective, measure = study.setting("objective"), study.setting("measure")
+    if objective not in OBJECTIVES or measure not in MEASURES:
+        raise ConfigError(f"{study.source}: settings.objective/measure = {objective!r}/{measure!r}: "
+                          f"expected {'|'.join(OBJECTIVES)} and {'|'.join(MEASURES)}")
+    start = study.setting("start")
+    starts = (tuple(start),) if start is not None else PAPER_STARTS
+    res = design(mech, objective, measure, study.model, starts)
+    n = int(study.setting("surface_grid", 41 if objective == "average" else 11))
+    write_files(study.output, design_files(res, mech, scan(mech, objective, measure, study.model, n)))
+    return [study.output]

@@ -1,0 +1,13 @@
+# Every study: the prototype's workspace and the paper's eight design cases (Tables 2 and 3).
+problem: suite
+description: All studies of the paper's prototype.
+studies:
+  - workspace_gao2012.yaml
+  - design_average_sum_start1.yaml
+  - design_average_sum_start2.yaml
+  - design_average_max_start1.yaml
+  - design_average_max_start2.yaml
+  - design_minmax_sum_start1.yaml
+  - design_minmax_sum_start2.yaml
+  - design_minmax_max_start1.yaml
+  - design_minmax_max_start2.yaml

@@ -1,0 +1,10 @@
+# Paper Table 3, measure T_max, start point 1.
+problem: design
+description: minmax T_max from the paper's start [0.05, 0.06]
+config: ../configs/gao2012.yaml
+output: ../results/design_minmax_max_start1
+model: linear
+settings:
+  objective: minmax
+  measure: max
+  start: [0.05, 0.06]

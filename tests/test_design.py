@@ -1,0 +1,102 @@
+"""Optimal cable placement: gradients, brute force, limits, study files."""
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from neckopt import solve_poses
+from neckopt.cli import main
+from neckopt.config import Limits
+from neckopt.design import average_objective, design, minmax_objective, quadrature, scan
+
+from conftest import ROOT
+
+
+def test_average_gradient__matches_finite_differences(mech):
+    g = average_objective(mech, "sum")
+    x = ca.MX.sym("x", 2)
+    grad = ca.Function("grad", [x], [ca.gradient(g(x), x)])
+    p = np.array([0.055, 0.045])
+    exact = np.array(grad(p)).ravel()
+    h = 1e-6
+    fd = [(float(g(p + h * e)) - float(g(p - h * e))) / (2 * h) for e in np.eye(2)]
+    np.testing.assert_allclose(exact, fd, rtol=1e-5)
+
+
+@pytest.mark.parametrize("measure", ["sum", "max"])
+def test_average_quadrature__converged_and_matches_full_circle(mech, measure):
+    coarse = float(average_objective(mech, measure, nodes=(8, 8))([0.06, 0.05]))
+    fine = float(average_objective(mech, measure, nodes=(24, 24))([0.06, 0.05]))
+    assert coarse == pytest.approx(fine, rel=1e-9)
+    # The symmetry reduction: the full circle by the periodic trapezoid rule gives the same average.
+    _, tp, w = quadrature(mech, 1, 24)
+    ts = 2 * np.pi * np.arange(240) / 240
+    TS, TP = np.meshgrid(ts, tp, indexing="ij")
+    T = solve_poses(mech.replace(base_radius=0.06, platform_radius=0.05), TS.ravel(), TP.ravel()).tensions
+    v = (T.sum(1) if measure == "sum" else T.max(1)).reshape(TS.shape).mean(axis=0)
+    assert float(v @ (w / w.sum())) == pytest.approx(fine, rel=1e-5)   # max has kinks: O(h^2) in theta_s
+
+
+@pytest.mark.parametrize("objective,measure", [("average", "sum"), ("average", "max"),
+                                               ("minmax", "sum"), ("minmax", "max")])
+def test_optimum__beats_a_coarse_brute_force_grid(mech, objective, measure):
+    res = design(mech, objective, measure)
+    assert res.status == "solved"
+    A, B, G = scan(mech, objective, measure, n=6)
+    assert res.value <= G.min() * (1 + 1e-9)
+    lo, hi = mech.base_radius_bounds
+    assert lo - 1e-12 <= res.a <= hi + 1e-12 and lo - 1e-12 <= res.b <= hi + 1e-12
+    if objective == "minmax":
+        # The exchange method's z is the certified continuous maximum at its optimum.
+        assert res.certified_max <= res.value * (1 + 1e-6)
+        assert minmax_objective(mech, measure, "linear", res.a, res.b) == pytest.approx(res.value, rel=1e-6)
+
+
+def test_optimum__respects_tension_limits_at_every_checked_pose(mech):
+    limited = mech.replace(limits=Limits(12.0, None))
+    res = design(limited, "minmax", "sum")
+    assert res.status == "solved"
+    ts, tp = np.meshgrid(np.linspace(0, 2 * np.pi, 73), np.linspace(0.01, mech.theta_p_max, 20))
+    T = solve_poses(limited.replace(base_radius=res.a, platform_radius=res.b), ts.ravel(), tp.ravel()).tensions
+    assert T.min() >= 12.0 - 1e-6
+    free = design(mech, "minmax", "sum")
+    assert res.value >= free.value - 1e-9        # a constraint never helps
+
+
+def test_design_cli__json_fields(capsys):
+    assert main(["design", str(ROOT / "configs/gao2012.yaml"), "--objective", "minmax", "--measure", "max",
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in ("a", "b", "value", "objective", "measure", "status", "iterations"):
+        assert key in d
+    assert d["a"] == pytest.approx(d["b"], abs=1e-6)       # this optimum lies on a = b
+
+
+def test_study_file__round_trip(tmp_path, capsys):
+    study = tmp_path / "study.yaml"
+    study.write_text(f"problem: design\nconfig: {ROOT / 'configs/gao2012.yaml'}\noutput: out\n"
+                     "settings: {objective: minmax, measure: sum, start: [0.05, 0.06], surface_grid: 3}\n")
+    assert main(["run", str(study)]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["objective"] == "minmax" and summary["starts"][0]["start"] == [0.05, 0.06]
+    assert (tmp_path / "out" / "surface.png").exists() and "paper beside ours" in (tmp_path / "out" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("text,expect", [
+    ("problem: desing\n", "problem = 'desing'"),
+    ("problem: design\nconfig: x.yaml\noutput: o\nsettings: {objectiv: average}\n", "settings.objectiv"),
+    ("problem: design\noutput: o\n", "missing key 'config'"),
+])
+def test_bad_study_file__exits_2(tmp_path, capsys, text, expect):
+    study = tmp_path / "s.yaml"
+    study.write_text(text)
+    assert main(["run", str(study)]) == 2
+    err = capsys.readouterr().err
+    assert expect in err and err.count("\n") == 1
+
+
+def test_unreachable_tension_floor__reported_infeasible(mech):
+    res = design(mech.replace(limits=Limits(15.0, None)), "minmax", "sum")
+    assert res.status.startswith("failed") and "Infeasible" in res.status
