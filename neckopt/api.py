@@ -1,7 +1,6 @@
 """The public API in one place: what the CLI does is one import away."""
 from __future__ import annotations
 
-import math
 
 import yaml
 
@@ -32,7 +31,7 @@ def describe(mech: Mechanism, t0: float | None = None) -> dict:
     weight = mech.payload.nominal[0] * mech.gravity
     return {"second_moment_I": mech.spring.second_moment, "beta0": mech.spring.beta0,
             "beta0_paper": PAPER_BETA0, "beta": beta, "F2": F2, "payload_weight": weight,
-            "F2_prime": F2 - weight, "buckling_parameter_x": math.sqrt(F2 / beta) * t0,
+            "F2_prime": F2 - weight, "buckling_parameter_x": float(spring.buckling_parameter(mech.spring, t0)),
             "critical_load": crit, "critical_load_margin": crit / F2}
 
 

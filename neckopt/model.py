@@ -47,7 +47,7 @@ class Model:
     cables: ca.Function          # (theta_s, theta_p, t0, s0, a, b) -> l[4]
     tensions: ca.Function        # (theta_s, theta_p, t0, s0, S, delta, a, b) -> T[4], l[4]
     inplane_equations: ca.Function  # (inplane..., s0, F1, M, S, delta) -> [force e_s, force z, moment omega]
-    linear_inplane: ca.Function  # (inplane...) -> s0, F1, M, S, delta, disc, x
+    linear_inplane: ca.Function  # (inplane...) -> s0, F1, M, S, delta, disc
     linear_spine: ca.Function    # (theta_p, t0, s0, F1, M) -> (21)-(22) residuals
 
     @property
@@ -113,10 +113,9 @@ def build_model(mech: Mechanism) -> Model:
     rest = ca.substitute(pair, ca.vertcat(S, delta), ca.DM.zeros(2))
     Sd = -ca.solve(J, rest)
     Sd = ca.substitute(Sd, ca.vertcat(s0, F1, M), ca.vertcat(s0_cf, F1_cf, M_cf))
-    x = ca.sqrt(F2 / beta) * t0
     linear_inplane = ca.Function(
-        "linear_inplane", inplane_args, [s0_cf, F1_cf, M_cf, Sd[0], Sd[1], disc, x],
-        list(INPLANE), ["s0", "F1", "M", "S", "delta", "disc", "x"])
+        "linear_inplane", inplane_args, [s0_cf, F1_cf, M_cf, Sd[0], Sd[1], disc],
+        list(INPLANE), ["s0", "F1", "M", "S", "delta", "disc"])
 
     P, c, d = spring.linear_end_conditions(F2, beta, t0, theta_p)
     ends = P @ ca.vertcat(M, F1) + c * s0 + d

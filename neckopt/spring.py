@@ -28,6 +28,11 @@ def compression_load(spring: Spring, t0):
     return spring.rate * (spring.free_length - t0)
 
 
+def buckling_parameter(spring: Spring, t0):
+    """x = sqrt(F2 / beta) t0, rad: the argument of (20)-(22); the spring buckles at x = 2 pi."""
+    return (compression_load(spring, t0) / rigidity(spring, t0)) ** 0.5 * t0
+
+
 def critical_load(spring: Spring, t0: float) -> float:
     """The compression at which the linear end conditions (21)-(22) turn singular, N.
 

@@ -26,6 +26,8 @@ from .result import Solution, Solutions
 MODELS = ("linear", "elastica")
 METHODS = {"linear": ("closed-form", "ipopt"), "elastica": ("ipopt", "newton")}
 DEFAULT_METHOD = {"linear": "closed-form", "elastica": "ipopt"}
+#: The batched method of each model, for grids.
+BATCH_METHOD = {"linear": "closed-form", "elastica": "newton"}
 
 #: A pose is "solved" when its balance residual is below RESIDUAL_RTOL * (F2 + m g) (N, N m).
 RESIDUAL_RTOL = 1e-10
@@ -106,7 +108,7 @@ def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
     n_u, n = len(keys), len(ts)
     status_u = np.full(n_u, "solved", dtype=object)
     if model == "linear":
-        s0, F1, M, S, delta, disc, x = (_rows(v).ravel() for v in base.linear_inplane.map(n_u)(*q))
+        s0, F1, M, S, delta, disc = (_rows(v).ravel() for v in base.linear_inplane.map(n_u)(*q))
         status_u[disc < 0] = "no_equilibrium"
         spine_r = np.abs(_rows(base.linear_spine.map(n_u)(q[0], q[1], s0, F1, M)))
         spine_r = np.maximum(spine_r[0], spine_r[1] * keys[:, 1])
@@ -115,11 +117,8 @@ def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
         out = em.inplane.map(n_u)(*q)
         s0, F1, M, S, delta = (_rows(v).ravel() for v in out[:5])
         r_eq = _rows(out[6]).ravel()
-        x = np.sqrt(spring.compression_load(mech.spring, keys[:, 1]) /
-                    spring.rigidity(mech.spring, keys[:, 1])) * keys[:, 1]
         status_u[~(r_eq <= RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2]))] = "failed"
         spine_r = _rows(em.offnode.map(n_u)(q[0], q[1], s0, F1, M, out[5])).ravel()
-    status_u[x >= 2 * math.pi] = "buckled"
     T, l = (_per_pose(v, n) for v in base.tensions.map(n)(
         *_columns([ts, tp, t0s, s0[inverse], S[inverse], delta[inverse]]), a, b))
     return dict(s0=s0[inverse], F1=F1[inverse], M=M[inverse], T=T, l=l, status=status_u[inverse],
@@ -167,8 +166,6 @@ def _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress) -> dict:
             previous = X[k]
         if progress is not None:
             progress(k + 1, n)
-    x = np.sqrt(spring.compression_load(mech.spring, t0s) / spring.rigidity(mech.spring, t0s)) * t0s
-    status[x >= 2 * math.pi] = "buckled"
     base = build_model(mech)
     l = _per_pose(base.cables.map(n)(*_columns([ts, tp, t0s, X[:, 0]]), a, b), n)
     if model == "linear":
@@ -192,6 +189,7 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
                                   ca.DM(np.reshape(T, (1, -1)))))
     residual = np.max(np.abs(r), axis=0)
     status = np.array(status, dtype=object)
+    status[spring.buckling_parameter(mech.spring, t0s) >= 2 * math.pi] = "buckled"
     tol = RESIDUAL_RTOL * _load_scale(mech, t0s, ms)
     bad_numbers = ~np.isfinite(residual) | ~np.all(np.isfinite(T), axis=1)
     status[(status == "solved") & (bad_numbers | (residual > tol))] = "singular"

@@ -22,7 +22,7 @@ from .config import Mechanism
 from .model import pose_tensions
 from .problem import merge_options
 from .result import Solutions
-from .statics import solve_poses
+from .statics import BATCH_METHOD, solve_poses
 
 _QUIET_IPOPT = merge_options({"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 100,
                              "ipopt.bound_relax_factor": 0.0})
@@ -188,7 +188,7 @@ def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: f
     t_start = time.perf_counter()
     theta_p_max = mech.theta_p_max if theta_p_max is None else theta_p_max
     t0 = mech.t0 if t0 is None else t0
-    method = "closed-form" if model == "linear" else "newton"
+    method = BATCH_METHOD[model]
     ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
     TP, TS = np.meshgrid(tp_1d, ts_1d, indexing="ij")
     ts, tp = TS.ravel(), TP.ravel()
@@ -255,7 +255,7 @@ def _tension_at(mech, model, ts, tp, t0, at):
     out = np.empty((n, 4))
     for i in range(4):
         s = solve_poses(mech, ts, tp, t0, model=model,
-                        method="closed-form" if model == "linear" else "newton",
+                        method=BATCH_METHOD[model],
                         mass=at[:, i, 0], com_height=at[:, i, 1])
         out[:, i] = np.where(s.success, s.tensions[:, i], np.nan)
     return out
@@ -288,7 +288,7 @@ def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, gr
             continue
         zs = np.array(sol["x"]).ravel()
         check = solve_poses(mech, zs[0] % (2 * np.pi), zs[1], t0, model=model,
-                            method="closed-form" if model == "linear" else "newton",
+                            method=BATCH_METHOD[model],
                             mass=zs[2], com_height=zs[3])[0]
         if not check.success:
             continue
