@@ -10,9 +10,9 @@ from .report import (Progress, markdown_table, solution_text, solutions_csv, tab
                      workspace_files, write_atomic, write_files)
 from .result import Solution, Solutions
 from .statics import METHODS, MODELS, solve, solve_poses
-from .design import DesignResult, design, design_files, scan as design_scan
+from .design import DesignResult, design, design_files, scan as design_scan, surface as design_surface
 from .study import run_study
-from .workspace import WorkspaceResult, analyse as workspace
+from .workspace import WorkspaceResult, analyse as workspace, parse_grid
 
 #: The paper prints beta0 = 0.2321 N m^2; its Table 1 with its own formula gives 0.2382.
 PAPER_BETA0 = 0.2321
@@ -39,7 +39,7 @@ def yaml_text(data: dict) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-__all__ = ["DesignResult", "design", "design_files", "design_scan", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
+__all__ = ["DesignResult", "design", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
            "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
            "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

@@ -25,12 +25,9 @@ class _Parser(argparse.ArgumentParser):
 
 def _grid(text: str) -> tuple[int, int]:
     try:
-        ns, npp = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--grid {text!r}: expected NSxNP, e.g. 72x30") from None
-    if ns < 1 or npp < 1:
-        raise argparse.ArgumentTypeError(f"--grid {text!r}: expected positive counts")
-    return ns, npp
+        return api.parse_grid(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--grid {text!r}: {err}") from None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -186,9 +183,7 @@ def _cmd_design(args) -> int:
     mech = api.load_config(args.config)
     res = api.design(mech, args.objective, args.measure, args.model)
     if args.out:
-        n = 41 if args.objective == "average" else 11
-        api.write_files(args.out, api.design_files(res, mech, api.design_scan(mech, args.objective,
-                                                                              args.measure, args.model, n)))
+        api.write_files(args.out, api.design_files(res, mech, api.design_surface(res, mech)))
     if args.json:
         print(api.to_json(res.to_dict()), end="")
     else:

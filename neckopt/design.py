@@ -56,6 +56,7 @@ class DesignResult:
     exchange_rounds: int = 0
     near_optimal: dict = field(default_factory=dict)
     quadrature: tuple[int, int] = (0, 0)
+    scanned: tuple | None = field(default=None, compare=False, repr=False)   # (A, B, G) behind near_optimal
 
     def to_dict(self) -> dict:
         return {"a": self.a, "b": self.b, "value": self.value, "objective": self.objective,
@@ -303,12 +304,19 @@ def design(mech: Mechanism, objective: str, measure: str, model: str = "linear",
     if objective == "average":
         A, B, G = scan(mech, objective, measure, model, 41)
     region = near_optimal_region(A, B, G, res.value)
-    return dataclasses.replace(res, near_optimal=region)
+    return dataclasses.replace(res, near_optimal=region, scanned=(A, B, G))
 
 
-def run_for_start(res: DesignResult, start) -> tuple:
-    """The run of a multi-start result that began at `start`."""
-    return next(r for r in res.starts if np.allclose(r[0], start))
+#: Points per side of the objective surface drawn in reports.
+SURFACE_POINTS = {"average": 41, "minmax": 11}
+
+
+def surface(res: DesignResult, mech: Mechanism, n: int | None = None):
+    """The (A, B, G) surface of a result's objective, reusing the scan `design` already made."""
+    n = SURFACE_POINTS[res.objective] if n is None else n
+    if res.scanned is not None and res.scanned[0].shape == (n, n):
+        return res.scanned
+    return scan(mech, res.objective, res.measure, res.model, n)
 
 
 #: The paper's Tables 2 (average) and 3 (min-max): (start value, (a*, b*), stop value, steps).
@@ -403,6 +411,6 @@ def run_design_study(study, mech: Mechanism, quiet: bool = False) -> list:
     start = study.setting("start")
     starts = (tuple(start),) if start is not None else PAPER_STARTS
     res = design(mech, objective, measure, study.model, starts)
-    n = int(study.setting("surface_grid", 41 if objective == "average" else 11))
-    write_files(study.output, design_files(res, mech, scan(mech, objective, measure, study.model, n)))
+    n = study.setting("surface_grid")
+    write_files(study.output, design_files(res, mech, surface(res, mech, None if n is None else int(n))))
     return [study.output]

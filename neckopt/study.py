@@ -6,18 +6,15 @@ from pathlib import Path
 
 from .config import ConfigError, Study, load_config, load_study
 from .report import Progress, write_files, workspace_files
-from .workspace import analyse
+from .workspace import analyse, parse_grid
 
 
 def _grid(study: Study) -> tuple[int, int]:
-    text = str(study.setting("grid", "72x30"))
+    text = study.setting("grid", "72x30")
     try:
-        ns, np_ = (int(v) for v in text.lower().split("x"))
-        if ns < 1 or np_ < 1:
-            raise ValueError
-    except ValueError:
-        raise ConfigError(f"{study.source}: settings.grid = {text!r}: expected NSxNP, e.g. 72x30") from None
-    return ns, np_
+        return parse_grid(text)
+    except ValueError as err:
+        raise ConfigError(f"{study.source}: settings.grid = {text!r}: {err}") from None
 
 
 def run_study(path: str | Path, quiet: bool = False) -> list[Path]:

@@ -28,6 +28,17 @@ _QUIET_IPOPT = merge_options({"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10
                              "ipopt.bound_relax_factor": 0.0})
 
 
+def parse_grid(text: str) -> tuple[int, int]:
+    """'NSxNP' -> (NS, NP); ValueError saying what was expected."""
+    try:
+        ns, np_ = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise ValueError("expected NSxNP, e.g. 72x30") from None
+    if ns < 1 or np_ < 1:
+        raise ValueError("expected positive counts")
+    return ns, np_
+
+
 def grid_angles(ns: int, np_: int, theta_p_max: float) -> tuple[np.ndarray, np.ndarray]:
     """SPEC 4: theta_s_k = 2 pi k / NS (k < NS), theta_p_j = theta_p_max j / NP (j = 1..NP)."""
     return 2 * np.pi * np.arange(ns) / ns, theta_p_max * np.arange(1, np_ + 1) / np_
