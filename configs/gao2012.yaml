@@ -29,4 +29,4 @@ design:
   base_radius_bounds: [0.03, 0.08]      # m
   platform_radius_bounds: [0.03, 0.08]  # m
 elastica:
-  nodes: 20                    # polynomial degree of the Chebyshev collocation of eq. (18)
+  nodes: 16                    # polynomial degree of the Chebyshev collocation of eq. (18)

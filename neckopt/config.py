@@ -17,6 +17,10 @@ from typing import Any, Callable
 
 import yaml
 
+#: Default degree of the elastica's Chebyshev collocation: (18) is resolved to the accuracy of a
+#: 1e-10 shooting reference from degree 14 on (results/elastica/mesh_convergence.md).
+ELASTICA_NODES = 16
+
 
 class InputError(ValueError):
     """Input that cannot be used (a pose, a flag, a file); the message is one line."""
@@ -90,7 +94,7 @@ class Mechanism:
     limits: Limits
     base_radius_bounds: tuple[float, float]
     platform_radius_bounds: tuple[float, float]
-    elastica_nodes: int = 20
+    elastica_nodes: int = ELASTICA_NODES
     source: str = "<memory>"
 
     def replace(self, **changes: Any) -> "Mechanism":
@@ -314,7 +318,7 @@ def mechanism_from_dict(raw: Any, where: str = "<dict>") -> Mechanism:
         limits=Limits(tmin, tmax),
         base_radius_bounds=design.get("base_radius_bounds", (0.03, 0.08)),
         platform_radius_bounds=design.get("platform_radius_bounds", (0.03, 0.08)),
-        elastica_nodes=c.get("elastica", {}).get("nodes", 20),
+        elastica_nodes=c.get("elastica", {}).get("nodes", ELASTICA_NODES),
         source=where,
     )
     return mech

@@ -2,6 +2,9 @@
 
 Pure functions of CasADi expressions (SX, MX or DM alike). Frames and numbering as SPEC 1:
 A1 = (0, a, 0), A2 = (-a, 0, 0), A3 = (0, -a, 0), A4 = (a, 0, 0); b_i likewise with radius b.
+
+An angle may be passed as its (cos, sin) pair instead: the compiled grid kernels (kernels.py) take
+the trigonometry out of their inner loop that way.
 """
 from __future__ import annotations
 
@@ -14,9 +17,16 @@ DIRECTIONS = np.array([[0.0, -1.0, 0.0, 1.0],
                        [0.0, 0.0, 0.0, 0.0]])
 
 
+def trig(angle):
+    """(cos, sin) of an angle, or the pair itself."""
+    if isinstance(angle, tuple):
+        return angle
+    return ca.cos(angle), ca.sin(angle)
+
+
 def bending_frame(theta_s):
     """(e_s, omega, e_z): bending direction, bending axis omega = (-sin, cos, 0), vertical."""
-    c, s = ca.cos(theta_s), ca.sin(theta_s)
+    c, s = trig(theta_s)
     return ca.vertcat(c, s, 0), ca.vertcat(-s, c, 0), ca.DM([0, 0, 1])
 
 
@@ -24,12 +34,14 @@ def rotation(theta_s, theta_p):
     """Platform orientation R = exp(hat(omega) theta_p) by Rodrigues' formula (paper section 2)."""
     _, omega, _ = bending_frame(theta_s)
     w = ca.skew(omega)
-    return ca.DM.eye(3) + ca.sin(theta_p) * w + (1 - ca.cos(theta_p)) * (w @ w)
+    c, s = trig(theta_p)
+    return ca.DM.eye(3) + s * w + (1 - c) * (w @ w)
 
 
 def anchor_cosines(theta_s):
     """c_i = e_s . (unit direction of anchor i): how far anchor i lies towards the bend."""
-    return ca.horzcat(ca.sin(theta_s), -ca.cos(theta_s), -ca.sin(theta_s), ca.cos(theta_s))
+    c, s = trig(theta_s)
+    return ca.horzcat(s, -c, -s, c)
 
 
 def cable_vectors(theta_s, theta_p, t0, s0, a, b):

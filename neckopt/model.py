@@ -13,6 +13,7 @@ import functools
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from . import geometry, spring
 from .config import Mechanism
@@ -126,10 +127,18 @@ def build_model(mech: Mechanism) -> Model:
 
 @dataclass(frozen=True)
 class ElasticaModel:
-    """Chebyshev collocation of the elastica (18) with n + 1 nodes, and its in-plane solve."""
+    """Chebyshev collocation of the elastica (18) with n + 1 nodes, and its in-plane system.
+
+    The in-plane unknowns z = (s0, F1, M, S, delta, s[n+1]) are scaled: z = scale * zeta with
+    zeta of order one. `equations` is the square system in zeta (three balance components and the
+    collocated (18)); simultaneous NLPs use it as constraints, `inplane` solves it by Newton.
+    """
     n: int
     spine: ca.Function        # (theta_p, t0, s0, F1, M, s[n+1]) -> collocation residual[n+3]
     offnode: ca.Function      # (theta_p, t0, s0, F1, M, s[n+1]) -> max |(18)| off the nodes
+    equations: ca.Function    # (zeta[n+6], q[6]) -> scaled residual[n+6]
+    start: ca.Function        # (q[6]) -> zeta of the linear model's solution and profile (20)
+    scale: np.ndarray         # z = scale * zeta
     inplane: ca.Function      # (inplane...) -> s0, F1, M, S, delta, s[n+1], r (max abs residual)
     guess: ca.Function        # (inplane...) -> s[n+1] of the linear model's profile (20)
 
@@ -140,7 +149,7 @@ def build_elastica(mech: Mechanism, n: int | None = None) -> ElasticaModel:
     n = mech.elastica_nodes if n is None else n
     model = build_model(mech)
     theta_p, t0, m, h, a, b = q = _symbols(INPLANE)
-    s0, F1, M, S, delta = _symbols(("s0", "F1", "M", "S", "delta"))
+    s0, F1, M = _symbols(("s0", "F1", "M"))
     s = ca.SX.sym("s", n + 1)
     F2 = spring.compression_load(mech.spring, t0)
     beta = spring.rigidity(mech.spring, t0)
@@ -154,29 +163,40 @@ def build_elastica(mech: Mechanism, n: int | None = None) -> ElasticaModel:
 
     # In-plane system: (s0, F1, M, S, delta, s) from three balance components and (18).
     F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
-    scale = ca.DM([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
-    z = ca.SX.sym("z", n + 6)
-    zs = z * scale
-    planar = model.inplane_equations(*q, zs[0], zs[1], zs[2], zs[3], zs[4])
-    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0, residual) / F0
-    eqs = ca.substitute(eqs, ca.vertcat(s0, F1, M, s), ca.vertcat(zs[:3], zs[5:]))
-    rf = ca.rootfinder("elastica_rf", "newton", {"x": z, "p": ca.vertcat(*q), "g": eqs},
-                       {"abstol": 1e-13, "abstolStep": 1e-15, "max_iter": 50, "error_on_fail": False})
-    residual_of = ca.Function("elastica_eqs", [z, ca.vertcat(*q)], [ca.mmax(ca.fabs(eqs)) * F0])
+    scale = np.array([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
+    zeta = ca.SX.sym("zeta", n + 6)
+    z = zeta * ca.DM(scale)
+    qv = ca.vertcat(*q)
+    planar = model.inplane_equations(*q, z[0], z[1], z[2], z[3], z[4])
+    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0, spine(theta_p, t0, z[0], z[1], z[2], z[5:])) / F0
+    equations = ca.Function("elastica_equations", [zeta, qv], [eqs], ["zeta", "q"], ["r"])
 
     # Initial guess: the linear model's closed form and its profile (20) at the nodes.
     lin = model.linear_inplane(*q)
     t_nodes = ca.DM(spring.chebyshev_nodes(n)) * t0
     profile = spring.linear_profile(t_nodes, lin[2], lin[1], lin[0], F2, beta, t0)
-    guess = ca.vertcat(lin[0], lin[1], lin[2], lin[3], lin[4], profile) / scale
+    start = ca.Function("elastica_start", [qv], [ca.vertcat(*lin[:5], profile) / ca.DM(scale)],
+                        ["q"], ["zeta"])
     profile_fn = ca.Function("elastica_guess", q, [profile], list(INPLANE), ["s"])
-    zsol = rf(guess, ca.vertcat(*q))
-    r = residual_of(zsol, ca.vertcat(*q))
-    zsol = zsol * scale
-    inplane = ca.Function("elastica_inplane", q,
-                          [zsol[0], zsol[1], zsol[2], zsol[3], zsol[4], zsol[5:], r],
-                          list(INPLANE), ["s0", "F1", "M", "S", "delta", "s", "r"])
-    return ElasticaModel(n, spine, offnode, inplane, profile_fn)
+
+    # fast_newton: plain Newton steps, code-generated (kernels.py compiles it); a failed solve
+    # shows in the residual output r, which statics checks.
+    rf = ca.rootfinder("elastica_rf", "fast_newton", equations, {"abstol": 1e-13, "max_iter": 50})
+    Q = ca.MX.sym("q", len(INPLANE))
+    zsol = rf(start(Q), Q)
+    r = ca.mmax(ca.fabs(equations(zsol, Q))) * F0
+    zsol = zsol * ca.DM(scale)
+    out = [zsol[0], zsol[1], zsol[2], zsol[3], zsol[4], zsol[5:], r]
+    inplane = _inplane_function(Q, out)
+    return ElasticaModel(n, spine, offnode, equations, start, scale, inplane, profile_fn)
+
+
+def _inplane_function(Q, out) -> ca.Function:
+    """Wrap q (a 6-vector) -> outputs as a Function of the six named scalars."""
+    qs = [ca.MX.sym(n_) for n_ in INPLANE]
+    f = ca.Function("elastica_inplane_q", [Q], out)
+    return ca.Function("elastica_inplane", qs, f(ca.vertcat(*qs)), list(INPLANE),
+                       ["s0", "F1", "M", "S", "delta", "s", "r"])
 
 
 @functools.lru_cache(maxsize=32)

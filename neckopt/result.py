@@ -93,7 +93,7 @@ class Solutions:
 
     @property
     def success(self) -> np.ndarray:
-        return np.isin(self.status, SUCCESS)
+        return (self.status == SUCCESS[0]) | (self.status == SUCCESS[1])
 
     @property
     def feasible(self) -> np.ndarray:

@@ -107,16 +107,21 @@ def interpolation_matrix(n: int, u: np.ndarray) -> np.ndarray:
     return L
 
 
+def _derivatives(s, t0, n: int):
+    """s' and s'' at the nodes. The matrices stay numeric (D and D @ D on [0, 1]) and t0 divides
+    afterwards, so the symbolic Jacobians hold constants, not products of t0-scaled entries."""
+    D = chebyshev_differentiation(n)
+    return (ca.DM(D) @ s) / t0, (ca.DM(D @ D) @ s) / t0 ** 2
+
+
 def elastica_residual(s, M, F1, s0, F2, beta, t0, theta_p, n: int):
     """Collocation residual of (18) and its four end conditions, N+3 equations.
 
     s holds the spring's lateral offsets at the n+1 Chebyshev-Lobatto points of [0, t0]. The
     interior rows are (18) scaled by t0 (units N m); the end rows are scaled to comparable size.
     """
-    D = ca.DM(chebyshev_differentiation(n)) / t0
+    ds, d2s = _derivatives(s, t0, n)
     t = ca.DM(chebyshev_nodes(n)) * t0
-    ds = D @ s
-    d2s = D @ ds
     bending = beta * d2s / (1 + ds ** 2) ** 1.5
     moment = M + F2 * (s0 - s) + F1 * (t0 - t)
     interior = (bending - moment)[1:n]
@@ -136,8 +141,7 @@ def elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n: int):
     nodes = np.arange(n) + 0.5
     u = 0.5 * (1 - np.cos(np.pi * nodes / n))
     L = ca.DM(interpolation_matrix(n, u))
-    D = ca.DM(chebyshev_differentiation(n)) / t0
-    ds = D @ s
-    bending = beta * (L @ (D @ ds)) / (1 + (L @ ds) ** 2) ** 1.5
+    ds, d2s = _derivatives(s, t0, n)
+    bending = beta * (L @ d2s) / (1 + (L @ ds) ** 2) ** 1.5
     moment = M + F2 * (s0 - L @ s) + F1 * (t0 - ca.DM(u) * t0)
     return ca.mmax(ca.fabs(bending - moment))

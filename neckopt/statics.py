@@ -17,11 +17,11 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from . import spring
+from . import kernels, spring
 from .config import InputError, Mechanism
 from .model import build_elastica, build_model
 from .problem import square_problem
-from .result import Solution, Solutions
+from .result import STATUSES, Solution, Solutions
 
 MODELS = ("linear", "elastica")
 METHODS = {"linear": ("closed-form", "ipopt"), "elastica": ("ipopt", "newton")}
@@ -31,6 +31,12 @@ BATCH_METHOD = {"linear": "closed-form", "elastica": "newton"}
 
 #: A pose is "solved" when its balance residual is below RESIDUAL_RTOL * (F2 + m g) (N, N m).
 RESIDUAL_RTOL = 1e-10
+
+#: Fixed-width strings (not objects): grids of 10^5 statuses stay cheap. Batched paths pass
+#: int8 codes into STATUSES instead.
+STATUS_DTYPE = "<U14"
+CODE = {name: np.int8(i) for i, name in enumerate(STATUSES)}
+_STATUS_NAMES = np.array(STATUSES, dtype=STATUS_DTYPE)
 
 _IPOPT_STATUS = {"Solve_Succeeded": "solved", "Solved_To_Acceptable_Level": "acceptable",
                  "Infeasible_Problem_Detected": "no_equilibrium"}
@@ -100,30 +106,53 @@ def solve(mech: Mechanism, theta_s: float, theta_p: float, t0: float | None = No
 
 def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
     """Batched paths: in-plane unknowns once per distinct (theta_p, t0, m, h), tensions per pose."""
-    base = build_model(mech)
-    a, b = mech.base_radius, mech.platform_radius
     keys, inverse = np.unique(np.column_stack([tp, t0s, ms, hs]), axis=0, return_inverse=True)
     inverse = inverse.ravel()
-    q = _columns(keys.T) + [ca.DM(a), ca.DM(b)]
-    n_u, n = len(keys), len(ts)
-    status_u = np.full(n_u, "solved", dtype=object)
+    sol, status_u = _inplane_keys(mech, model, keys)
+    T, l, residual = kernels.poses(mech, ts, tp, t0s, ms, hs, sol[inverse])
+    n = len(ts)
+    return dict(s0=sol[inverse, 0], F1=sol[inverse, 1], M=sol[inverse, 2], T=T, l=l,
+                status=status_u[inverse], spine_residual=sol[inverse, 6], iterations=np.zeros(n, dtype=int),
+                messages=("",) * n, residual=residual)
+
+
+def _inplane_keys(mech, model, keys):
+    """Compiled in-plane solve of keys (K x 4: theta_p, t0, m, h): K x 7 and a status per key."""
+    q = np.column_stack([keys, np.full(len(keys), mech.base_radius), np.full(len(keys), mech.platform_radius)])
+    sol = kernels.inplane(mech, model, q)
+    status = np.full(len(keys), CODE["solved"], dtype=np.int8)
     if model == "linear":
-        s0, F1, M, S, delta, disc = (_rows(v).ravel() for v in base.linear_inplane.map(n_u)(*q))
-        status_u[disc < 0] = "no_equilibrium"
-        spine_r = np.abs(_rows(base.linear_spine.map(n_u)(q[0], q[1], s0, F1, M)))
-        spine_r = np.maximum(spine_r[0], spine_r[1] * keys[:, 1])
+        status[sol[:, 5] < 0] = CODE["no_equilibrium"]
     else:
-        em = build_elastica(mech)
-        out = em.inplane.map(n_u)(*q)
-        s0, F1, M, S, delta = (_rows(v).ravel() for v in out[:5])
-        r_eq = _rows(out[6]).ravel()
-        status_u[~(r_eq <= RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2]))] = "failed"
-        spine_r = _rows(em.offnode.map(n_u)(q[0], q[1], s0, F1, M, out[5])).ravel()
-    T, l = (_per_pose(v, n) for v in base.tensions.map(n)(
-        *_columns([ts, tp, t0s, s0[inverse], S[inverse], delta[inverse]]), a, b))
-    return dict(s0=s0[inverse], F1=F1[inverse], M=M[inverse], T=T, l=l, status=status_u[inverse],
-                spine_residual=spine_r[inverse], iterations=np.zeros(n, dtype=int),
-                messages=("",) * n)
+        status[~(sol[:, 5] <= RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2]))] = CODE["failed"]
+    return sol, status
+
+
+def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, model: str = "linear",
+               mass: float | None = None, com_height: float | None = None) -> Solutions:
+    """The tensor grid theta_s x theta_p (radians; theta_s fastest in the result), batched.
+
+    s0, F1 and M are solved once per theta_p; the tensions and the six-component residual of every
+    pose come from one compiled kernel.
+    """
+    resolve_method(model, None)
+    m_nom, h_nom = mech.payload.nominal
+    t0 = mech.t0 if t0 is None else float(t0)
+    m = m_nom if mass is None else float(mass)
+    h = h_nom if com_height is None else float(com_height)
+    ts1, tp1 = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (theta_s, theta_p))
+    check_pose(mech, tp1, np.array([t0]))
+    keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
+    sol, status_p = _inplane_keys(mech, model, keys)
+    T, l, residual = kernels.grid(mech, ts1, tp1, sol, t0, m, h)
+    ns, np_ = len(ts1), len(tp1)
+    rep = np.repeat(np.arange(np_), ns)
+    n = ns * np_
+    ts, tp = np.tile(ts1, np_), tp1[rep]
+    return _finish(mech, model, BATCH_METHOD[model], ts, tp, np.full(n, t0), np.full(n, m), np.full(n, h),
+                   s0=sol[rep, 0], F1=sol[rep, 1], M=sol[rep, 2], T=T.reshape(n, 4), l=l.reshape(n, 4),
+                   status=status_p[rep], spine_residual=sol[rep, 6], iterations=np.zeros(n, dtype=int),
+                   messages=("",) * n, residual=residual.ravel())
 
 
 def _load_scale(mech, t0, mass):
@@ -136,7 +165,7 @@ def _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress) -> dict:
     a, b = mech.base_radius, mech.platform_radius
     n = len(ts)
     X = np.full((n, 7 + prob.n_extra), np.nan)
-    status = np.empty(n, dtype=object)
+    status = np.full(n, "failed", dtype=STATUS_DTYPE)
     iters = np.zeros(n, dtype=int)
     messages = []
     if model == "elastica":
@@ -180,25 +209,32 @@ def _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress) -> dict:
 
 
 def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status, spine_residual,
-            iterations, messages) -> Solutions:
-    """Residual of all six balance components; poses that fail it, or failed, carry NaN."""
-    base = build_model(mech)
-    n = len(ts)
-    r = _rows(base.balance.map(n)(*_columns([ts, tp, t0s, ms, hs]), mech.base_radius,
-                                  mech.platform_radius, *_columns([s0, F1, M]),
-                                  ca.DM(np.reshape(T, (1, -1)))))
-    residual = np.max(np.abs(r), axis=0)
-    status = np.array(status, dtype=object)
-    status[spring.buckling_parameter(mech.spring, t0s) >= 2 * math.pi] = "buckled"
+            iterations, messages, residual=None) -> Solutions:
+    """Residual of all six balance components; poses that fail it, or failed, carry NaN.
+
+    `residual` is the kernels' six-component residual where the batched paths computed it already.
+    """
+    if residual is None:
+        n = len(ts)
+        r = _rows(build_model(mech).balance.map(n)(*_columns([ts, tp, t0s, ms, hs]), mech.base_radius,
+                                                   mech.platform_radius, *_columns([s0, F1, M]),
+                                                   ca.DM(np.reshape(T, (1, -1)))))
+        residual = np.max(np.abs(r), axis=0)
+    code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
+        np.array([CODE[str(v)] for v in status], dtype=np.int8)
+    code = np.where(spring.buckling_parameter(mech.spring, t0s) >= 2 * math.pi, CODE["buckled"], code)
     tol = RESIDUAL_RTOL * _load_scale(mech, t0s, ms)
-    bad_numbers = ~np.isfinite(residual) | ~np.all(np.isfinite(T), axis=1)
-    status[(status == "solved") & (bad_numbers | (residual > tol))] = "singular"
-    dead = ~np.isin(status, ("solved", "acceptable"))
+    bad_numbers = ~np.isfinite(residual)
+    if not np.isfinite(T).all():        # the per-pose check is slow on 10^5 rows: only when needed
+        bad_numbers |= ~np.isfinite(T).all(axis=1)
+    code[(code == CODE["solved"]) & (bad_numbers | (residual > tol))] = CODE["singular"]
+    dead = code > CODE["acceptable"]
+    status = _STATUS_NAMES[code]
     F2 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float)
-    s0, F1, M, T, l = (np.array(v, dtype=float) for v in (s0, F1, M, T, l))
-    for v in (s0, F1, M, T, l):
-        v[dead] = np.nan
-    status = status.astype(str)
+    s0, F1, M, T, l = (np.asarray(v, dtype=float) for v in (s0, F1, M, T, l))
+    if dead.any():
+        s0, F1, M, T, l = (np.where(dead if v.ndim == 1 else dead[:, None], np.nan, v)
+                           for v in (s0, F1, M, T, l))
     return Solutions(model, method, mech.limits, ts, tp, t0s, ms, hs, s0, F1, F2, M, T, l,
                      residual, np.asarray(spine_residual, dtype=float), status,
                      np.asarray(iterations, dtype=int), tuple(messages))

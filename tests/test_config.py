@@ -19,7 +19,7 @@ BAD = [
     ("  tension_min: 0.0 ", "  tension_min: -1 ", "limits.tension_min = -1"),
     ("  theta_p_max_deg: 20 ", "  theta_p_max_deg: 95 ", "workspace.theta_p_max_deg = 95"),
     ("  base_radius_bounds: [0.03, 0.08]", "  base_radius_bounds: [0.08, 0.03]", "design.base_radius_bounds"),
-    ("  nodes: 20 ", "  nodes: 2 ", "elastica.nodes = 2"),
+    ("  nodes: 16 ", "  nodes: 2 ", "elastica.nodes = 2"),
     ("  rate: 4153 ", "  rat: 4153 ", "did you mean 'spring.rate'"),
     ("gravity: 9.81", "gravty: 9.81", "did you mean 'gravity'"),
     ("pose:\n  t0: 0.085 ", "pose: 0.085\n# ", "pose = 0.085: expected a mapping"),
