@@ -25,14 +25,15 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from . import formulation, kernels
 from .config import Mechanism
 from .model import pose_tensions
-from .problem import merge_options
+from .problem import nlp_solver, solver_iterations, solver_status
 
 OBJECTIVES = ("average", "minmax")
 MEASURES = ("sum", "max")
 PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
-_OPTS = merge_options({"ipopt.tol": 1e-10, "ipopt.max_iter": 300, "ipopt.bound_relax_factor": 0.0})
+_OPTS = {"ipopt.tol": 1e-10, "ipopt.max_iter": 300, "ipopt.bound_relax_factor": 0.0}
 _SCALE = 0.01          # design variables are a / 1 cm, b / 1 cm: order one
 EXCHANGE_RTOL = 1e-6
 
@@ -78,24 +79,57 @@ def gauss_legendre(n: int, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray
 
 
 def quadrature(mech: Mechanism, ns: int, np_: int):
-    """Tensor nodes (theta_s, theta_p) on the reduced workspace and their averaging weights."""
+    """Tensor nodes (theta_s, theta_p) on the reduced workspace, theta_s fastest, and their weights."""
     s, ws = gauss_legendre(ns, 0.0, math.pi / 4)
     p, wp = gauss_legendre(np_, 0.0, mech.theta_p_max)
-    S, P = np.meshgrid(s, p, indexing="ij")
-    return S.ravel(), P.ravel(), np.outer(ws, wp).ravel()
+    P, S = np.meshgrid(p, s, indexing="ij")
+    return S.ravel(), P.ravel(), np.outer(wp, ws).ravel()
 
 
-def _tensions(mech, model, ts, tp, a, b):
-    """T at the poses (ts, tp) for symbolic or numeric (a, b): 4 x N."""
-    n = len(ts)
+def tensions_at(mech: Mechanism, model: str, ts, tp, a, b) -> np.ndarray:
+    """T (D x K x 4) at K poses for D designs (a[d], b[d]), compiled and batched; NaN where unsolved.
+
+    The in-plane solve runs once per (design, distinct theta_p).
+    """
+    ts, tp = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (ts, tp))
+    a, b = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (a, b))
+    D, K = len(a), len(ts)
+    tp_u, inv = np.unique(tp, return_inverse=True)
+    P = len(tp_u)
     m, h = mech.payload.nominal
-    f = pose_tensions(mech, model).map(n)
-    T = f(ca.DM(ts).T, ca.DM(tp).T, mech.t0, m, h, a, b)
-    return ca.reshape(T, 4, n)
+    keys = np.column_stack([np.tile(tp_u, D), np.full(D * P, mech.t0), np.full(D * P, m), np.full(D * P, h),
+                            np.repeat(a, P), np.repeat(b, P)])
+    sol = kernels.inplane(mech, model, keys)
+    sol[_unsolved(model, sol), :5] = np.nan
+    kidx = (np.arange(D)[:, None] * P + inv.ravel()[None, :]).ravel()
+    T, _, _ = kernels.poses(mech, np.tile(ts, D), np.tile(tp, D), mech.t0, m, h, sol[kidx],
+                            np.repeat(a, K), np.repeat(b, K))
+    return T.reshape(D, K, 4)
+
+
+def grid_tensions(mech: Mechanism, model: str, ts1, tp1, a: float, b: float) -> np.ndarray:
+    """T (NP*NS x 4, theta_s fastest) on the tensor grid ts1 x tp1 for one design; NaN where unsolved."""
+    m, h = mech.payload.nominal
+    n = len(tp1)
+    keys = np.column_stack([tp1, np.full(n, mech.t0), np.full(n, m), np.full(n, h), np.full(n, a), np.full(n, b)])
+    sol = kernels.inplane(mech, model, keys)
+    sol[_unsolved(model, sol), :5] = np.nan
+    T, _, _ = kernels.grid(mech, ts1, tp1, sol, mech.t0, m, h, a, b)
+    return T.reshape(-1, 4)
+
+
+def _unsolved(model, sol):
+    return (sol[:, 5] < 0) if model == "linear" else ~(sol[:, 5] <= 1e-8)
 
 
 def _measure(T, measure):
+    """T_sum or T_max of tensions T (4 x N, symbolic; on the reduced domain cable 4 is the max)."""
     return ca.sum1(T) if measure == "sum" else T[3, :]
+
+
+def measure_of(T: np.ndarray, measure: str) -> np.ndarray:
+    """The true measure of numeric tensions (... x 4): the sum, or the max over all four cables."""
+    return T.sum(axis=-1) if measure == "sum" else T.max(axis=-1)
 
 
 def _limits(mech, T):
@@ -105,24 +139,68 @@ def _limits(mech, T):
     return ca.vec(T), lo, hi
 
 
+def _limit_violation(mech, T: np.ndarray, tol=1e-9) -> np.ndarray:
+    """How far each pose's tensions (... x 4) fall outside the limits (0 where inside), N."""
+    v = np.maximum(mech.limits.tension_min - T.min(axis=-1), 0.0)
+    if mech.limits.tension_max is not None:
+        v = np.maximum(v, T.max(axis=-1) - mech.limits.tension_max)
+    v = np.where(np.isnan(v), np.inf, v)
+    return np.where(v > tol, v, 0.0)
+
+
+def _nlp(name: str, nlp: dict, kind: str = "ipopt") -> ca.Function:
+    return nlp_solver(name, nlp, kind, _OPTS)
+
+
+@dataclass(frozen=True)
+class AverageProblem:
+    solver: ca.Function
+    objective: ca.Function        # the NLP's f of all its variables (scaled a, b first)
+    start: ca.Function            # zeta start of the elastica blocks, from Q
+    nodes: tuple                  # (ts, tp, w) of the quadrature
+    n_extra: int                  # elastica variables after (a, b)
+    n_eq: int                     # equality rows before the limit rows
+    limit_bounds: tuple           # (lo, hi) of the limit rows (empty without limits)
+
+
 @functools.lru_cache(maxsize=16)
-def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes: tuple = (16, 16)):
-    """(solver, objective Function g(a, b)) of the min-average problem, built once."""
+def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes: tuple = (16, 16),
+                    limits: bool = False) -> AverageProblem:
+    """The min-average NLP over (a, b) [and the elastica blocks], built and compiled once.
+
+    Without `limits` only the radii are bounded; design_average checks the tension limits at every
+    node afterwards and re-solves with them as constraints if any is violated.
+    """
     ts, tp, w = quadrature(mech, *nodes)
+    p_nodes = tp[::nodes[0]]
     x = ca.MX.sym("x", 2)
     a, b = x[0] * _SCALE, x[1] * _SCALE
-    T = _tensions(mech, model, ts, tp, a, b)
-    g = ca.dot(ca.DM(w), _measure(T, measure).T)
-    con, lo, hi = _limits(mech, T)
-    solver = ca.nlpsol("design_average", "ipopt", {"x": x, "f": g, "g": con}, _OPTS)
-    ab = ca.MX.sym("ab", 2)
-    objective = ca.Function("g_average", [ab], [ca.substitute(g, x, ab / _SCALE)])
-    return solver, objective, (lo, hi)
+    m, h = mech.payload.nominal
+    blk = formulation.tensions(mech, model, ca.DM(ts).T, ca.DM(p_nodes).T, m, h, a, b,
+                               np.repeat(np.arange(nodes[1]), nodes[0]))
+    f = ca.dot(ca.DM(w), _measure(blk.T, measure).T)
+    g = [blk.equations]
+    lo = hi = np.zeros(0)
+    if limits:
+        con, lo, hi = _limits(mech, blk.T)
+        g.append(con)
+    # Two variables and box bounds only (linear spine, limits checked after): the SQP's case.
+    kind = "sqp" if model == "linear" and not limits else "ipopt"
+    X = ca.vertcat(x, blk.variables)
+    solver = _nlp(f"design_average_{model}", {"x": X, "f": f, "g": ca.vertcat(*g)}, kind)
+    return AverageProblem(solver, ca.Function("g_average", [X], [f]), blk.start, (ts, tp, w), blk.variables.numel(), blk.equations.numel(), (lo, hi))
 
 
-def average_objective(mech: Mechanism, measure: str, model: str = "linear", nodes=(16, 16)) -> ca.Function:
-    """g_ave(a, b) as a casadi.Function of [a, b] (metres)."""
-    return average_problem(mech, measure, model, tuple(nodes))[1]
+def average_value(mech: Mechanism, measure: str, model: str, a, b, nodes=(16, 16)) -> np.ndarray:
+    """g_ave at designs (a[d], b[d]), evaluated in batch (the same quadrature as the NLP)."""
+    ts, tp, w = quadrature(mech, *nodes)
+    T = tensions_at(mech, model, ts, tp, a, b)
+    return measure_of(T, measure) @ w
+
+
+def average_objective(mech: Mechanism, measure: str, model: str = "linear", nodes=(16, 16)):
+    """g_ave(a, b) as a function of [a, b] (metres)."""
+    return lambda ab: float(average_value(mech, measure, model, [ab[0]], [ab[1]], nodes)[0])
 
 
 def _bounds(mech):
@@ -131,22 +209,39 @@ def _bounds(mech):
     return lo, hi
 
 
-def _status(stats) -> str:
-    ret = stats["return_status"]
-    return {"Solve_Succeeded": "solved", "Solved_To_Acceptable_Level": "acceptable"}.get(ret, f"failed ({ret})")
+
+
+def _solve_average(mech, measure, model, nodes, start, limits):
+    prob = average_problem(mech, measure, model, tuple(nodes), limits)
+    m, h = mech.payload.nominal
+    lbx, ubx = _bounds(mech)
+    p_nodes = prob.nodes[1][::nodes[0]]
+    if len(start) == 2:       # a design: the elastica blocks start from the linear model
+        Q = formulation.group_inputs(mech, p_nodes, m, h, start[0], start[1])
+        x0 = np.concatenate([np.array(start) / _SCALE, np.array(prob.start(Q)).ravel()])
+    else:                     # a previous solution
+        x0 = np.asarray(start)
+    lo, hi = prob.limit_bounds
+    sol = prob.solver(x0=x0, lbx=np.concatenate([lbx, np.full(prob.n_extra, -np.inf)]),
+                      ubx=np.concatenate([ubx, np.full(prob.n_extra, np.inf)]),
+                      lbg=np.concatenate([np.zeros(prob.n_eq), lo]), ubg=np.concatenate([np.zeros(prob.n_eq), hi]))
+    return np.array(sol["x"]).ravel(), float(sol["f"]), prob.solver
 
 
 def design_average(mech, measure, model="linear", starts=PAPER_STARTS, nodes=(16, 16)) -> DesignResult:
     t = time.perf_counter()
-    solver, objective, (lo, hi) = average_problem(mech, measure, model, tuple(nodes))
-    lbx, ubx = _bounds(mech)
+    ts, tp, _ = quadrature(mech, *nodes)
     runs = []
     for start in starts:
-        sol = solver(x0=np.array(start) / _SCALE, lbx=lbx, ubx=ubx, lbg=lo, ubg=hi)
-        st = solver.stats()
-        ab = tuple(float(v) * _SCALE for v in np.array(sol["x"]).ravel())
-        runs.append((tuple(start), ab, float(sol["f"]), _status(st), int(st["iter_count"]),
-                     float(objective(start))))
+        x, value, solver = _solve_average(mech, measure, model, nodes, start, limits=False)
+        iters, status = solver_iterations(solver), solver_status(solver)
+        ab = x[:2] * _SCALE
+        if _limit_violation(mech, tensions_at(mech, model, ts, tp, [ab[0]], [ab[1]])[0]).any():
+            x, value, solver = _solve_average(mech, measure, model, nodes, x, limits=True)
+            iters, status = iters + solver_iterations(solver), solver_status(solver)
+            ab = x[:2] * _SCALE
+        v0 = float(average_value(mech, measure, model, [start[0]], [start[1]], nodes)[0])
+        runs.append((tuple(start), (float(ab[0]), float(ab[1])), value, status, iters, v0))
     best = min((r for r in runs if r[3] in ("solved", "acceptable")), key=lambda r: r[2], default=runs[0])
     return DesignResult("average", measure, model, best[1][0], best[1][1], best[2], best[0], best[5],
                         best[3], best[4], round(time.perf_counter() - t, 3), tuple(runs),
@@ -155,65 +250,149 @@ def design_average(mech, measure, model="linear", starts=PAPER_STARTS, nodes=(16
 
 # --- min-max: epigraph + exchange ----------------------------------------------------------------
 
-def _check_grid(mech, ns=46, np_=40):
-    s = np.linspace(0, math.pi / 4, ns)
-    p = mech.theta_p_max * np.arange(1, np_ + 1) / np_
-    S, P = np.meshgrid(s, p, indexing="ij")
+#: Active poses the epigraph NLP holds (it is built once with this many slots, unused ones off).
+CAPACITY = 16
+
+
+def _check_axes(mech, ns=46, np_=40):
+    return np.linspace(0, math.pi / 4, ns), mech.theta_p_max * np.arange(1, np_ + 1) / np_
+
+
+def _check_grid(mech):
+    """The check grid's poses, theta_s fastest (the order of grid_tensions)."""
+    s, p = _check_axes(mech)
+    P, S = np.meshgrid(p, s, indexing="ij")
     return S.ravel(), P.ravel()
 
 
 def measure_values(mech, measure, model, ts, tp, a, b) -> np.ndarray:
     """The true measure (max over all four cables for T_max) at numeric poses and design."""
-    T = np.array(_tensions(mech, model, np.asarray(ts, float), np.asarray(tp, float), a, b))
-    return T.sum(axis=0) if measure == "sum" else T.max(axis=0)
+    return measure_of(tensions_at(mech, model, ts, tp, [a], [b])[0], measure)
+
+
+def _pose_start(mech, model, blk, tp, a, b):
+    if model == "linear":
+        return np.zeros(0)
+    m, h = mech.payload.nominal
+    return np.array(blk.start(formulation.group_inputs(mech, tp, m, h, a, b))).ravel()
 
 
 @functools.lru_cache(maxsize=16)
-def _worst_pose_solver(mech, measure, model):
-    """Local maximisation of one cable's tension (or T_sum) over (theta_s, theta_p) at fixed (a, b)."""
+def _worst_pose_problem(mech, model):
+    """max w . T over one pose (theta_s, theta_p) at fixed (a, b): p = (a, b, w1..w4).
+
+    Returns the solver, the tension block and T(x, p): all four tensions at a solution x.
+    """
     z = ca.MX.sym("z", 2)
-    p = ca.MX.sym("p", 6)        # a, b, weights w1..w4
+    p = ca.MX.sym("p", 6)
     m, h = mech.payload.nominal
-    T = pose_tensions(mech, model)(z[0], z[1], mech.t0, m, h, p[0], p[1])
-    return ca.nlpsol("worst_pose", "ipopt", {"x": z, "p": p, "f": -(T @ p[2:])}, _OPTS)
+    blk = formulation.tensions(mech, model, z[0], z[1], m, h, p[0], p[1])
+    x = ca.vertcat(z, blk.variables)
+    solver = _nlp("worst_pose", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations}, "sqp")
+    return solver, blk, ca.Function("worst_pose_T", [x, p], [blk.T])
 
 
-def _continuous_max(mech, measure, model, a, b, ts, tp, values, starts=3):
-    solver = _worst_pose_solver(mech, measure, model)
-    best = (float(values.max()), float(ts[values.argmax()]), float(tp[values.argmax()]))
+def _continuous_max(mech, measure, model, a, b, ts, tp, T_grid, starts=2):
+    """The largest measure near the `starts` worst grid poses (local SQP within a grid cell).
+
+    T_grid (K x 4) are the tensions at the grid poses (ts, tp); returns (value, theta_s, theta_p).
+    """
+    solver, blk, tensions_fn = _worst_pose_problem(mech, model)
+    values = measure_of(T_grid, measure)
+    best = (float(np.nanmax(values)), float(ts[np.nanargmax(values)]), float(tp[np.nanargmax(values)]))
     dts, dtp = math.pi / 4 / 45, mech.theta_p_max / 40
-    for k in np.argsort(-values)[:starts]:
-        T = np.array(_tensions(mech, model, [ts[k]], [tp[k]], a, b)).ravel()
-        w = np.ones(4) if measure == "sum" else np.eye(4)[int(T.argmax())]
-        sol = solver(x0=[ts[k], tp[k]], p=[a, b, *w],
-                     lbx=[max(ts[k] - dts, 0.0), max(tp[k] - dtp, 1e-6)],
-                     ubx=[min(ts[k] + dts, math.pi / 4), min(tp[k] + dtp, mech.theta_p_max)])
-        z = np.array(sol["x"]).ravel()
-        v = float(measure_values(mech, measure, model, [z[0]], [z[1]], a, b)[0])
+    n_extra = blk.variables.numel()
+    for k in np.argsort(-np.where(np.isnan(values), -np.inf, values))[:starts]:
+        w = np.ones(4) if measure == "sum" else np.eye(4)[int(np.nanargmax(T_grid[k]))]
+        p = [a, b, *w]
+        x0 = np.concatenate([[ts[k], tp[k]], _pose_start(mech, model, blk, tp[k], a, b)])
+        sol = solver(x0=x0, p=p,
+                     lbx=np.concatenate([[max(ts[k] - dts, 0.0), max(tp[k] - dtp, 1e-6)], np.full(n_extra, -np.inf)]),
+                     ubx=np.concatenate([[min(ts[k] + dts, math.pi / 4), min(tp[k] + dtp, mech.theta_p_max)],
+                                         np.full(n_extra, np.inf)]),
+                     lbg=0, ubg=0)
+        if solver_status(solver) not in ("solved", "acceptable"):
+            continue
+        x = np.array(sol["x"]).ravel()
+        v = float(measure_of(np.array(tensions_fn(x, p)).ravel(), measure))
         if v > best[0]:
-            best = (v, float(z[0]), float(z[1]))
+            best = (v, float(x[0]), float(x[1]))
     return best
+
+
+@functools.lru_cache(maxsize=16)
+def _epigraph_problem(mech, measure, model, kind):
+    """min z over (a, b, z) s.t. measure(pose_k) <= z and the limits at CAPACITY pose slots.
+
+    p = (theta_s[K], theta_p[K]); a slot is switched off by unbounding its rows (lbg, ubg).
+    """
+    K = CAPACITY
+    x = ca.MX.sym("x", 3)
+    p = ca.MX.sym("p", 2 * K)
+    a, b, z = x[0] * _SCALE, x[1] * _SCALE, x[2]
+    m, h = mech.payload.nominal
+    blk = formulation.tensions(mech, model, p[:K].T, p[K:].T, m, h, a, b)
+    epi = ca.vec(ca.sum1(blk.T) - z) if measure == "sum" else ca.vec(blk.T - z)
+    g = ca.vertcat(blk.equations, epi, ca.vec(blk.T))
+    solver = _nlp(f"design_minmax_{kind}", {"x": ca.vertcat(x, blk.variables), "p": p, "f": z, "g": g}, kind)
+    return solver, blk, blk.equations.numel(), epi.numel() // K
+
+
+def _epigraph(mech, measure, model, active, x0, z0):
+    """Solve the epigraph over the active poses from (a, b)/_SCALE = x0 and level z0."""
+    if len(active) > CAPACITY:
+        raise RuntimeError(f"min-max exchange: more than {CAPACITY} active poses")
+    # The SQP is fast on the linear spine's three variables; IPOPT takes the elastica's blocks and
+    # whatever the SQP fails on (it also diagnoses infeasible limits reliably).
+    kinds = ("sqp", "ipopt") if model == "linear" else ("ipopt",)
+    for kind in kinds:
+        sol, solver = _epigraph_solve(mech, measure, model, kind, active, x0, z0)
+        if solver_status(solver) in ("solved", "acceptable"):
+            break
+    return sol, solver
+
+
+def _epigraph_solve(mech, measure, model, kind, active, x0, z0):
+    solver, blk, n_eq, per_slot = _epigraph_problem(mech, measure, model, kind)
+    K, n = CAPACITY, len(active)
+    slots = list(active) + [active[0]] * (K - n)
+    ts, tp = (np.array(v) for v in zip(*slots))
+    on_epi = np.repeat(np.arange(K) < n, per_slot)
+    on_lim = np.repeat(np.arange(K) < n, 4)
+    upper = np.inf if mech.limits.tension_max is None else mech.limits.tension_max
+    lbg = np.concatenate([np.zeros(n_eq), np.full(per_slot * K, -np.inf),
+                          np.where(on_lim, mech.limits.tension_min, -np.inf)])
+    ubg = np.concatenate([np.zeros(n_eq), np.where(on_epi, 0.0, np.inf), np.where(on_lim, upper, np.inf)])
+    lbx, ubx = _bounds(mech)
+    n_extra = blk.variables.numel()
+    zeta0 = _pose_start(mech, model, blk, tp, *(np.asarray(x0[:2]) * _SCALE))
+    sol = solver(x0=np.concatenate([x0[:2], [z0], zeta0]), p=np.concatenate([ts, tp]),
+                 lbx=np.concatenate([lbx, [-np.inf], np.full(n_extra, -np.inf)]),
+                 ubx=np.concatenate([ubx, [np.inf], np.full(n_extra, np.inf)]), lbg=lbg, ubg=ubg)
+    return sol, solver
 
 
 def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds=20) -> DesignResult:
     t = time.perf_counter()
+    axes = _check_axes(mech)
     cts, ctp = _check_grid(mech)
     runs, details = [], []
     for start in starts:
         active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max)]
         x0 = np.array([*start]) / _SCALE
-        z0 = float(measure_values(mech, measure, model, cts, ctp, *start).max())
+        z0 = float(np.nanmax(measure_of(grid_tensions(mech, model, *axes, *start), measure)))
         iters, rounds, status = 0, 0, "failed"
-        ab, z = tuple(start), z0
+        ab, z, worst = tuple(start), z0, (np.nan,)
         for rounds in range(1, max_rounds + 1):
-            sol, st = _epigraph(mech, measure, model, active, x0, z)
-            iters += int(st["iter_count"])
-            status = _status(st)
+            sol, solver = _epigraph(mech, measure, model, active, x0, z)
+            iters += solver_iterations(solver)
+            status = solver_status(solver)
             x = np.array(sol["x"]).ravel()
             ab, z = (x[0] * _SCALE, x[1] * _SCALE), float(x[2])
-            vals = measure_values(mech, measure, model, cts, ctp, *ab)
-            worst = _continuous_max(mech, measure, model, *ab, cts, ctp, vals)
-            violation = _limit_violation(mech, model, cts, ctp, ab)
+            T = grid_tensions(mech, model, *axes, *ab)
+            vals = measure_of(T, measure)
+            worst = _continuous_max(mech, measure, model, *ab, cts, ctp, T)
+            violation = _limit_violation(mech, T)
             if status not in ("solved", "acceptable") or (
                     worst[0] <= z * (1 + EXCHANGE_RTOL) and not violation.any()):
                 break
@@ -229,37 +408,11 @@ def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds
                         best[4], round(time.perf_counter() - t, 3), tuple(runs), active, cmax, rounds)
 
 
-def _limit_violation(mech, model, ts, tp, ab, tol=1e-9) -> np.ndarray:
-    """How far each check pose's tensions fall outside the limits (0 where inside), N."""
-    T = np.array(_tensions(mech, model, ts, tp, *ab))
-    v = np.maximum(mech.limits.tension_min - T.min(axis=0), 0.0)
-    if mech.limits.tension_max is not None:
-        v = np.maximum(v, T.max(axis=0) - mech.limits.tension_max)
-    return np.where(v > tol, v, 0.0)
-
-
-def _epigraph(mech, measure, model, active, x0, z0):
-    """min z over (a, b, z) s.t. measure(pose_k) <= z and the tension limits at the active poses."""
-    ts, tp = (np.array(v) for v in zip(*active))
-    x = ca.MX.sym("x", 3)
-    a, b, z = x[0] * _SCALE, x[1] * _SCALE, x[2]
-    T = _tensions(mech, model, ts, tp, a, b)
-    epi = ca.vec(ca.sum1(T) - z) if measure == "sum" else ca.vec(T - z)
-    lim, lo, hi = _limits(mech, T)
-    g = ca.vertcat(epi, lim)
-    solver = ca.nlpsol("design_minmax", "ipopt", {"x": x, "f": z, "g": g}, _OPTS)
-    lbx, ubx = _bounds(mech)
-    sol = solver(x0=[*x0, z0], lbx=[*lbx, -np.inf], ubx=[*ubx, np.inf],
-                 lbg=np.concatenate([np.full(epi.numel(), -np.inf), lo]),
-                 ubg=np.concatenate([np.zeros(epi.numel()), hi]))
-    return sol, solver.stats()
-
-
 def minmax_objective(mech, measure, model, a, b) -> float:
     """g_max(a, b) on the check grid refined by the continuous search."""
     cts, ctp = _check_grid(mech)
-    vals = measure_values(mech, measure, model, cts, ctp, a, b)
-    return _continuous_max(mech, measure, model, a, b, cts, ctp, vals)[0]
+    T = grid_tensions(mech, model, *_check_axes(mech), a, b)
+    return _continuous_max(mech, measure, model, a, b, cts, ctp, T)[0]
 
 
 def scan(mech, objective, measure, model="linear", n=11):
@@ -267,8 +420,7 @@ def scan(mech, objective, measure, model="linear", n=11):
     A, B = np.meshgrid(np.linspace(*mech.base_radius_bounds, n), np.linspace(*mech.platform_radius_bounds, n),
                        indexing="ij")
     if objective == "average":
-        g = average_objective(mech, measure, model)
-        G = np.array(g.map(A.size)(ca.DM(np.vstack([A.ravel(), B.ravel()])))).reshape(A.shape)
+        G = average_value(mech, measure, model, A.ravel(), B.ravel()).reshape(A.shape)
     else:
         G = np.array([minmax_objective(mech, measure, model, a, b)
                       for a, b in zip(A.ravel(), B.ravel())]).reshape(A.shape)

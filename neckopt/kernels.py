@@ -13,6 +13,7 @@ If the C compiler is missing, or NECKOPT_JIT=0, the same Functions run in CasADi
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import os
 import sys
@@ -21,10 +22,9 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from . import spring
-from .config import Mechanism
+from . import geometry, spring
+from .config import Limits, Mechanism, Payload
 from .model import INPLANE, _balance, build_elastica, build_model
-from . import geometry
 
 #: Keys (distinct theta_p, t0, m, h) per call of the in-plane kernel; batches are padded to it.
 CHUNK = 20
@@ -41,14 +41,15 @@ def _parallel() -> str:
 
 
 @contextlib.contextmanager
-def _quiet():
+def quiet():
     """Silence CasADi's C++ stdout/stderr: its build has no OpenMP and says so when an OpenMP map
     is built, although the compiled code we generate from that map runs in parallel."""
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
     try:
-        with open(os.devnull, "w") as null:
+        # CasADi writes through Python's sys.stdout where it can, and through the fds otherwise.
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
             os.dup2(null.fileno(), 1)
             os.dup2(null.fileno(), 2)
             yield
@@ -61,7 +62,7 @@ def _quiet():
 
 def parallel_map(f: ca.Function, n: int, name: str = "batch", reduce_in=(), reduce_out=()) -> ca.Function:
     """f mapped over n (OpenMP when compiled), the non-repeated inputs/outputs as CasADi's map."""
-    with _quiet():
+    with quiet():
         return f.map(name, _parallel(), n, list(reduce_in), list(reduce_out))
 
 
@@ -102,6 +103,14 @@ class Batch:
         return out
 
 
+def physics(mech: Mechanism) -> Mechanism:
+    """The part of a config the kernels depend on (spring, gravity, t0, collocation); the rest
+    (name, radii, payload, limits, bounds) set to fixed values, so variants share compiled code."""
+    return dataclasses.replace(mech, name="", base_radius=0.0, platform_radius=0.0,
+                               payload=Payload((0.0, 0.0), (0.0, 0.0)), theta_p_max=0.0, limits=Limits(0.0, None),
+                               base_radius_bounds=(0.0, 0.0), platform_radius_bounds=(0.0, 0.0), source="")
+
+
 def _pose_kernel(mech: Mechanism) -> ca.Function:
     """One pose from its in-plane solution: T[4], l[4] and max |six balance components|.
 
@@ -119,8 +128,12 @@ def _pose_kernel(mech: Mechanism) -> ca.Function:
                        [s.name() for s in syms], ["T", "l", "r"])
 
 
-@functools.lru_cache(maxsize=64)
 def grid_kernel(mech: Mechanism, ns: int, np_: int) -> Batch:
+    return _grid_kernel(physics(mech), ns, np_)
+
+
+@functools.lru_cache(maxsize=64)
+def _grid_kernel(mech: Mechanism, ns: int, np_: int) -> Batch:
     """T, l (4 per pose) and the balance residual on an ns x np_ tensor grid, theta_s fastest.
 
     Inputs: cos_s, sin_s [ns]; theta_p, cos_p, sin_p, s0, F1, M, S, delta [np_]; t0, m, h, a, b.
@@ -131,11 +144,15 @@ def grid_kernel(mech: Mechanism, ns: int, np_: int) -> Batch:
     return Batch(compile_function(f"grid_{ns}x{np_}", outer))
 
 
+def pose_kernel(mech: Mechanism, chunk: int) -> Batch:
+    return _pose_batch(physics(mech), chunk)
+
+
 @functools.lru_cache(maxsize=16)
-def pose_kernel(mech: Mechanism, chunk: int = 4096) -> Batch:
-    """The pose kernel over `chunk` arbitrary poses (every input per pose but a, b)."""
+def _pose_batch(mech: Mechanism, chunk: int) -> Batch:
+    """The pose kernel over `chunk` arbitrary poses (every input per pose)."""
     k = _pose_kernel(mech)
-    return Batch(compile_function(f"poses_{chunk}", parallel_map(k, chunk, "poses", [13, 14])))
+    return Batch(compile_function(f"poses_{chunk}", parallel_map(k, chunk, "poses")))
 
 
 def _inplane_outputs(mech: Mechanism, spine: str) -> ca.Function:
@@ -155,8 +172,12 @@ def _inplane_outputs(mech: Mechanism, spine: str) -> ca.Function:
     return ca.Function(f"inplane_{spine}", [q], [ca.vertcat(s0, F1, M, S, delta, eq, spine_r)])
 
 
-@functools.lru_cache(maxsize=16)
 def inplane_kernel(mech: Mechanism, spine: str) -> Batch:
+    return _inplane_batch(physics(mech), spine)
+
+
+@functools.lru_cache(maxsize=16)
+def _inplane_batch(mech: Mechanism, spine: str) -> Batch:
     """_inplane_outputs over CHUNK keys (6 x CHUNK in, 7 x CHUNK out), in parallel."""
     f = parallel_map(_inplane_outputs(mech, spine), CHUNK, "inplane")
     return Batch(compile_function(f"inplane_{spine}_{CHUNK}", f))
@@ -175,26 +196,38 @@ def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
 
 
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,
-         t0: float, m: float, h: float):
+         t0: float, m: float, h: float, a: float | None = None, b: float | None = None):
     """T, l (NP, NS, 4) and residual (NP, NS) from in-plane solutions sol (NP x >= 5)."""
     ns, np_ = len(theta_s), len(theta_p)
+    a = mech.base_radius if a is None else a
+    b = mech.platform_radius if b is None else b
     T, l, r = grid_kernel(mech, ns, np_)(
         np.cos(theta_s), np.sin(theta_s), theta_p, np.cos(theta_p), np.sin(theta_p),
-        *sol[:, :5].T, t0, m, h, mech.base_radius, mech.platform_radius)
+        *sol[:, :5].T, t0, m, h, a, b)
     return T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
 
 
-def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, chunk: int = 4096):
-    """T, l (N x 4) and residual (N) at arbitrary poses from per-pose in-plane solutions sol."""
-    kernel = pose_kernel(mech, chunk)
+#: Batch sizes of the compiled pose kernel: small batches (searches, checks) use the small one.
+POSE_CHUNKS = (64, 4096)
+
+
+def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, b=None):
+    """T, l (N x 4) and residual (N) at arbitrary poses from per-pose in-plane solutions sol.
+
+    a, b default to the mechanism's radii; arrays give each pose its own design.
+    """
     n = len(theta_s)
+    chunk = POSE_CHUNKS[0] if n <= POSE_CHUNKS[0] else POSE_CHUNKS[1]
+    kernel = pose_kernel(mech, chunk)
+    a = mech.base_radius if a is None else a
+    b = mech.platform_radius if b is None else b
     cols = [np.cos(theta_s), np.sin(theta_s), theta_p, np.cos(theta_p), np.sin(theta_p),
-            *sol[:, :5].T, t0, m, h]
+            *sol[:, :5].T, *(np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in (t0, m, h, a, b))]
     T, l, r = np.empty((n, 4)), np.empty((n, 4)), np.empty(n)
     for lo in range(0, n, chunk):
         hi = min(lo + chunk, n)
         block = [np.resize(c[lo:hi], chunk) for c in cols]
-        To, lo_, ro = kernel(*block, mech.base_radius, mech.platform_radius)
+        To, lo_, ro = kernel(*block)
         T[lo:hi], l[lo:hi], r[lo:hi] = (To.reshape(chunk, 4)[:hi - lo], lo_.reshape(chunk, 4)[:hi - lo],
                                         ro[:hi - lo])
     return T, l, r

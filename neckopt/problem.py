@@ -25,6 +25,58 @@ IPOPT_DEFAULTS = {
 }
 
 
+#: CasADi's SQP with qpOASES (dense active-set QPs) for the small NLPs: a few variables, as in
+#: the worst-pose searches, the linear min-max epigraph and the bounds-only average design.
+#: IPOPT's fixed cost per iteration (~0.3 ms) dominates such problems; the SQP's is ~20 us. The
+#: Hessian is the exact one, eigenvalue-clipped where it is not positive definite.
+SQP_DEFAULTS = {
+    "qpsol": "qpoases", "convexify_strategy": "eigen-clip", "max_iter": 100,
+    "tol_pr": 1e-10, "tol_du": 1e-10, "min_step_size": 1e-14,
+    "print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
+    "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+    "error_on_fail": False,
+}
+
+
+def jit_options(level: str = "-O1") -> dict:
+    """Options that make CasADi compile a Function (or an NLP's Functions) with the system gcc."""
+    return {"jit": True, "compiler": "shell", "jit_cleanup": True,
+            "jit_options": {"flags": [level], "verbose": False}}
+
+
+def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | None = None,
+               jit: bool = True) -> ca.Function:
+    """An NLP solver, 'ipopt' or 'sqp' (the small problems), its Functions jit-compiled if `jit`
+    (worth it for solvers built once and called often)."""
+    from .kernels import jit_enabled, quiet
+    opts = merge_options(ipopt_options) if kind == "ipopt" else dict(SQP_DEFAULTS)
+    if jit and jit_enabled():
+        opts.update(jit_options())
+    with quiet():       # qpOASES prints its licence banner when a solver is built
+        return ca.nlpsol(name, "ipopt" if kind == "ipopt" else "sqpmethod", nlp, opts)
+
+
+def solver_status(solver: ca.Function) -> str:
+    """'solved', 'acceptable' or 'failed (<the solver's return status>)' of the last call."""
+    try:
+        st = solver.stats()
+    except RuntimeError as err:      # CasADi's SQP can leave no return status after a QP failure
+        return f"failed ({str(err).splitlines()[-1]})"
+    ret = st.get("return_status", "")
+    if ret in ("Solve_Succeeded",) or (st.get("success") and ret not in ("Solved_To_Acceptable_Level",)):
+        return "solved"
+    if ret == "Solved_To_Acceptable_Level":
+        return "acceptable"
+    return f"failed ({ret})"
+
+
+def solver_iterations(solver: ca.Function) -> int:
+    try:
+        return int(solver.stats().get("iter_count", 0))
+    except RuntimeError:
+        return 0
+
+
 def merge_options(user: dict | None = None, defaults: dict | None = None) -> dict:
     """Defaults overlaid by the user's options (a new dict; neither input is changed)."""
     merged = dict(IPOPT_DEFAULTS if defaults is None else defaults)

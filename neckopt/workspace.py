@@ -19,13 +19,13 @@ import casadi as ca
 import numpy as np
 
 from .config import Mechanism
-from .model import pose_tensions
-from .problem import merge_options
+from . import formulation
+from .problem import nlp_solver, solver_iterations, solver_status
 from .result import Solutions
-from .statics import BATCH_METHOD, solve_poses
+from .statics import BATCH_METHOD, solve_grid, solve_poses
 
-_QUIET_IPOPT = merge_options({"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 100,
-                             "ipopt.bound_relax_factor": 0.0})
+_QUIET_IPOPT = {"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 100,
+                "ipopt.bound_relax_factor": 0.0}
 
 
 def parse_grid(text: str) -> tuple[int, int]:
@@ -162,35 +162,42 @@ def _payload_nlp(mech, spine, ts, tp, t0, sense, start):
     """min (sense=+1) or max (-1) of each T_i over the payload box, every pose at once.
 
     The objective is separable, so one NLP with 2 variables per (pose, cable) is the same as
-    one small NLP each; start[k, i] = (m, h) is the best box-grid point for that pair.
+    one small NLP each; start[k, i] = (m, h) is the best box-grid point for that pair. With the
+    elastica each pair also carries its in-plane block, constrained by the collocated (18).
     """
     n = len(ts)
     K = 4 * n
-    f = pose_tensions(mech, spine).map(K)
     x = ca.MX.sym("x", 2, K)
     rep = np.repeat(np.arange(n), 4)
-    T = f(ca.DM(ts[rep]).T, ca.DM(tp[rep]).T, t0, x[0, :], x[1, :], mech.base_radius, mech.platform_radius)
+    blk = formulation.tensions(mech, spine, ca.DM(ts[rep]).T, ca.DM(tp[rep]).T, x[0, :], x[1, :],
+                               mech.base_radius, mech.platform_radius, t0=t0)
     w = np.zeros((4, K))
     w[np.tile(np.arange(4), n), np.arange(K)] = sense
-    obj = ca.dot(ca.DM(w.T.reshape(1, -1)), T)
-    solver = ca.nlpsol("payload_extremes", "ipopt", {"x": ca.vec(x), "f": obj}, _QUIET_IPOPT)
+    obj = ca.dot(ca.DM(w), blk.T)
+    solver = nlp_solver("payload_extremes", {"x": ca.vertcat(ca.vec(x), blk.variables), "f": obj,
+                                             "g": blk.equations}, "ipopt", _QUIET_IPOPT, jit=False)
     (m0, m1), (h0, h1) = mech.payload.mass, mech.payload.com_height
-    lbx = np.tile([m0, h0], K)
-    ubx = np.tile([m1, h1], K)
-    x0 = start.reshape(K, 2).ravel()
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx)
-    stats = solver.stats()
-    xs = np.array(sol["x"]).reshape(K, 2)
-    return xs.reshape(n, 4, 2), stats["return_status"], stats["iter_count"]
+    n_extra = blk.variables.numel()
+    xy = start.reshape(K, 2)
+    zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[rep], xy[:, 0], xy[:, 1], mech.base_radius,
+                                                        mech.platform_radius, t0))).ravel()
+    sol = solver(x0=np.concatenate([xy.ravel(), zeta0]),
+                 lbx=np.concatenate([np.tile([m0, h0], K), np.full(n_extra, -np.inf)]),
+                 ubx=np.concatenate([np.tile([m1, h1], K), np.full(n_extra, np.inf)]), lbg=0, ubg=0)
+    xs = np.array(sol["x"]).ravel()[:2 * K].reshape(K, 2)
+    return xs.reshape(n, 4, 2), solver_status(solver), solver_iterations(solver)
 
 
 @functools.lru_cache(maxsize=16)
-def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float) -> ca.Function:
+def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float):
     """Local search for an extreme tension over z = (theta_s, theta_p, m, h); p = w picks the cable."""
     z = ca.MX.sym("z", 4)
     w = ca.MX.sym("w", 4)
-    T = pose_tensions(mech, spine)(z[0], z[1], t0, z[2], z[3], mech.base_radius, mech.platform_radius)
-    return ca.nlpsol("continuous_extreme", "ipopt", {"x": z, "p": w, "f": sense * (T @ w)}, _QUIET_IPOPT)
+    blk = formulation.tensions(mech, spine, z[0], z[1], z[2], z[3], mech.base_radius, mech.platform_radius, t0=t0)
+    x = ca.vertcat(z, blk.variables)
+    solver = nlp_solver("continuous_extreme", {"x": x, "p": w, "f": sense * ca.dot(blk.T, w),
+                                               "g": blk.equations}, "sqp")
+    return solver, blk
 
 
 def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: float | None = None,
@@ -203,7 +210,7 @@ def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: f
     ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
     TP, TS = np.meshgrid(tp_1d, ts_1d, indexing="ij")
     ts, tp = TS.ravel(), TP.ravel()
-    nominal = solve_poses(mech, ts, tp, t0, model=model, method=method)
+    nominal = solve_grid(mech, ts_1d, tp_1d, t0, model=model)
     stage = _stage(progress, 3)
 
     cands = _box_candidates(mech)
@@ -215,7 +222,7 @@ def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: f
     else:
         Ts, ok = [], np.ones(len(ts), bool)
         for m, h in cands:
-            s = solve_poses(mech, ts, tp, t0, model=model, method=method, mass=m, com_height=h)
+            s = solve_grid(mech, ts_1d, tp_1d, t0, model=model, mass=m, com_height=h)
             Ts.append(s.tensions)
             ok &= s.success
         Ts = np.array(Ts)                                   # C x N x 4
@@ -280,7 +287,8 @@ def _grid_extreme(values, at, ts, tp, pick, source) -> Extreme:
 
 def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, grid_best, starts=4):
     """Local IPOPT from the `starts` worst grid poses, within one grid cell of each."""
-    solver = _continuous_solver(mech, model, float(t0), sense)
+    solver, blk = _continuous_solver(mech, model, float(t0), sense)
+    n_extra = blk.variables.numel()
     flat = np.where(np.isnan(values), np.inf if sense > 0 else -np.inf, values).ravel()
     order = np.argsort(sense * flat)[:starts]
     (m0, m1), (h0, h1) = mech.payload.mass, mech.payload.com_height
@@ -292,12 +300,16 @@ def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, gr
         weights = np.eye(4)[i]
         lbx = [ts[k] - dts, max(tp[k] - dtp, 1e-6), m0, h0]
         ubx = [ts[k] + dts, min(tp[k] + dtp, tp_max), m1, h1]
-        sol = solver(x0=[ts[k], tp[k], at[k, i, 0], at[k, i, 1]], p=weights, lbx=lbx, ubx=ubx)
-        status = solver.stats()["return_status"]
+        zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[k], at[k, i, 0], at[k, i, 1], mech.base_radius,
+                                                            mech.platform_radius, t0))).ravel()
+        sol = solver(x0=np.concatenate([[ts[k], tp[k], at[k, i, 0], at[k, i, 1]], zeta0]), p=weights,
+                     lbx=np.concatenate([lbx, np.full(n_extra, -np.inf)]),
+                     ubx=np.concatenate([ubx, np.full(n_extra, np.inf)]), lbg=0, ubg=0)
+        status = solver_status(solver)
         statuses.append(status)
-        if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        if status not in ("solved", "acceptable"):
             continue
-        zs = np.array(sol["x"]).ravel()
+        zs = np.array(sol["x"]).ravel()[:4]
         check = solve_poses(mech, zs[0] % (2 * np.pi), zs[1], t0, model=model,
                             method=BATCH_METHOD[model],
                             mass=zs[2], com_height=zs[3])[0]

@@ -9,19 +9,21 @@ import pytest
 from neckopt import solve_poses
 from neckopt.cli import main
 from neckopt.config import Limits
-from neckopt.design import average_objective, design, minmax_objective, quadrature, scan
+from neckopt.design import average_objective, average_problem, design, minmax_objective, quadrature, scan
 
 from conftest import ROOT
 
 
 def test_average_gradient__matches_finite_differences(mech):
+    # The NLP's exact gradient (in its scaled variables a/1 cm, b/1 cm) against central
+    # differences of the batched objective evaluation.
     g = average_objective(mech, "sum")
+    f = average_problem(mech, "sum").objective
     x = ca.MX.sym("x", 2)
-    grad = ca.Function("grad", [x], [ca.gradient(g(x), x)])
     p = np.array([0.055, 0.045])
-    exact = np.array(grad(p)).ravel()
+    exact = np.array(ca.Function("grad", [x], [ca.gradient(f(x), x)])(p / 0.01)).ravel() / 0.01
     h = 1e-6
-    fd = [(float(g(p + h * e)) - float(g(p - h * e))) / (2 * h) for e in np.eye(2)]
+    fd = [(g(p + h * e) - g(p - h * e)) / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(exact, fd, rtol=1e-5)
 
 
