@@ -1,6 +1,7 @@
 """The public API in one place: what the CLI does is one import away."""
 from __future__ import annotations
 
+from pathlib import Path
 
 import yaml
 
@@ -13,6 +14,10 @@ from .statics import METHODS, MODELS, solve, solve_poses
 from .design import DesignResult, design, design_files, scan as design_scan, surface as design_surface
 from .study import run_study
 from .workspace import WorkspaceResult, analyse as workspace, parse_grid
+from .bench import machine as bench_machine, markdown as bench_markdown, run as bench_run
+
+#: The prototype's config, shipped in the package's repository.
+PROTOTYPE_CONFIG = str(Path(__file__).resolve().parent.parent / "configs" / "gao2012.yaml")
 
 #: The paper prints beta0 = 0.2321 N m^2; its Table 1 with its own formula gives 0.2382.
 PAPER_BETA0 = 0.2321
@@ -39,7 +44,7 @@ def yaml_text(data: dict) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-__all__ = ["DesignResult", "design", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
+__all__ = ["bench_machine", "bench_markdown", "bench_run", "PROTOTYPE_CONFIG", "DesignResult", "design", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
            "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
            "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

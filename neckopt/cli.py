@@ -70,6 +70,13 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("study")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    b = sub.add_parser("bench", help="time neckopt against plain numpy/scipy baselines")
+    b.add_argument("config", nargs="?", default=None, help="default: the prototype (configs/gao2012.yaml)")
+    b.add_argument("--quick", action="store_true", help="a seconds-long smoke run (small workloads)")
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--out", help="markdown table here (default: results/benchmarks.md for a full run, "
+                                 "none for --quick)")
+
     c = sub.add_parser("config", help="print the resolved config and derived spring quantities")
     c.add_argument("config")
     c.add_argument("--json", action="store_true")
@@ -201,6 +208,25 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    mech = api.load_config(args.config or api.PROTOTYPE_CONFIG)
+    out = args.out or (None if args.quick else "results/benchmarks.md")
+
+    def show(t):
+        if not args.json:
+            print(f"{t.name:20s} neckopt {t.neckopt_s * 1e3:9.2f} ms  baseline {t.baseline_s * 1e3:10.1f} ms  "
+                  f"ratio {t.ratio:8.1f}x  (target {t.target})  agree {'yes' if t.agree else 'NO'}", flush=True)
+    timings = api.bench_run(mech, args.quick, show)
+    info = api.bench_machine()
+    if out:
+        api.write_atomic(out, api.bench_markdown(timings, info, args.quick))
+    if args.json:
+        print(api.to_json({"machine": info, "workloads": [t.to_dict() for t in timings]}), end="")
+    elif out:
+        print(f"wrote {out}")
+    return 0 if all(t.agree for t in timings) else 1
+
+
 def _cmd_config(args) -> int:
     mech = api.load_config(args.config)
     info = api.describe(mech)
@@ -216,7 +242,8 @@ def _cmd_config(args) -> int:
     return 0
 
 
-COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "design": _cmd_design, "config": _cmd_config}
+COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "design": _cmd_design,
+            "bench": _cmd_bench, "config": _cmd_config}
 
 
 def main(argv: list[str] | None = None) -> int:

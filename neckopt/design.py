@@ -5,11 +5,13 @@ payload; measures T_sum = sum T_i and T_max = max T_i; subject to the config's b
 tension_min <= T_i (<= tension_max) (29).
 
 The mechanism is invariant under 90-degree turns and under theta_s -> -theta_s, so W reduces
-exactly to theta_s in [0, pi/4]; there cable 4 (the one the bend points at) carries T_max, so
-both measures are smooth on the reduced domain.
+exactly to theta_s in [0, pi/4]. There T_sum is smooth; T_max is the larger of cables 4 and 1
+(the two the bend points between), and for some designs (a = b near the upper bound, large
+theta_p) cable 1 overtakes cable 4, so T_max has a kink inside the domain.
 
-* average: Gauss-Legendre in theta_s on [0, pi/4] x Gauss-Legendre in theta_p (spectral for these
-  smooth integrands), exact derivatives, IPOPT over (a, b).
+* average: Gauss-Legendre in theta_s on [0, pi/4] x Gauss-Legendre in theta_p (spectral for smooth
+  integrands; algebraic across T_max's kink), exact derivatives; T_max's average in epigraph form
+  (a level per node); SQP (2 variables, T_sum) or IPOPT over (a, b) [with the elastica blocks].
 * minmax: epigraph min z s.t. measure(pose_k) <= z over an active set, grown by the exchange
   method (fine grid + continuous local search for the worst pose) until the continuous maximum
   is within 1e-6 relative of z.
@@ -74,8 +76,15 @@ class DesignResult:
 
 def gauss_legendre(n: int, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
     """Nodes and weights of n-point Gauss-Legendre on [lo, hi], weights normalised to sum 1."""
-    x, w = np.polynomial.legendre.leggauss(n)
+    x, w = _leggauss(n)
     return lo + (hi - lo) * (x + 1) / 2, w / w.sum()
+
+
+@functools.lru_cache(maxsize=32)
+def _leggauss(n: int):
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.flags.writeable = w.flags.writeable = False
+    return x, w
 
 
 def quadrature(mech: Mechanism, ns: int, np_: int):
@@ -122,11 +131,6 @@ def _unsolved(model, sol):
     return (sol[:, 5] < 0) if model == "linear" else ~(sol[:, 5] <= 1e-8)
 
 
-def _measure(T, measure):
-    """T_sum or T_max of tensions T (4 x N, symbolic; on the reduced domain cable 4 is the max)."""
-    return ca.sum1(T) if measure == "sum" else T[3, :]
-
-
 def measure_of(T: np.ndarray, measure: str) -> np.ndarray:
     """The true measure of numeric tensions (... x 4): the sum, or the max over all four cables."""
     return T.sum(axis=-1) if measure == "sum" else T.max(axis=-1)
@@ -159,8 +163,9 @@ class AverageProblem:
     start: ca.Function            # zeta start of the elastica blocks, from Q
     nodes: tuple                  # (ts, tp, w) of the quadrature
     n_extra: int                  # elastica variables after (a, b)
-    n_eq: int                     # equality rows before the limit rows
-    limit_bounds: tuple           # (lo, hi) of the limit rows (empty without limits)
+    n_levels: int                 # T_max: one level u_k >= T_ik per node, after the elastica's
+    lbg: np.ndarray
+    ubg: np.ndarray
 
 
 @functools.lru_cache(maxsize=16)
@@ -168,6 +173,8 @@ def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes:
                     limits: bool = False) -> AverageProblem:
     """The min-average NLP over (a, b) [and the elastica blocks], built and compiled once.
 
+    T_max = max_i T_i is not smooth: cable 1 overtakes cable 4 on part of the reduced domain for
+    some designs. So its average is taken exactly in epigraph form, one level u_k >= T_ik per node.
     Without `limits` only the radii are bounded; design_average checks the tension limits at every
     node afterwards and re-solves with them as constraints if any is violated.
     """
@@ -178,17 +185,27 @@ def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes:
     m, h = mech.payload.nominal
     blk = formulation.tensions(mech, model, ca.DM(ts).T, ca.DM(p_nodes).T, m, h, a, b,
                                np.repeat(np.arange(nodes[1]), nodes[0]))
-    f = ca.dot(ca.DM(w), _measure(blk.T, measure).T)
-    g = [blk.equations]
-    lo = hi = np.zeros(0)
+    g, lbg, ubg = [blk.equations], [np.zeros(blk.equations.numel())], [np.zeros(blk.equations.numel())]
+    if measure == "sum":
+        u = ca.MX(0, 1)
+        f = ca.dot(ca.DM(w), ca.sum1(blk.T).T)
+    else:
+        u = ca.MX.sym("u", len(w))
+        f = ca.dot(ca.DM(w), u)
+        g.append(ca.vec(blk.T - ca.repmat(u.T, 4, 1)))
+        lbg.append(np.full(4 * len(w), -np.inf))
+        ubg.append(np.zeros(4 * len(w)))
     if limits:
         con, lo, hi = _limits(mech, blk.T)
         g.append(con)
-    # Two variables and box bounds only (linear spine, limits checked after): the SQP's case.
-    kind = "sqp" if model == "linear" and not limits else "ipopt"
-    X = ca.vertcat(x, blk.variables)
-    solver = _nlp(f"design_average_{model}", {"x": X, "f": f, "g": ca.vertcat(*g)}, kind)
-    return AverageProblem(solver, ca.Function("g_average", [X], [f]), blk.start, (ts, tp, w), blk.variables.numel(), blk.equations.numel(), (lo, hi))
+        lbg.append(lo)
+        ubg.append(hi)
+    # Two variables and box bounds only (linear spine, T_sum, limits checked after): the SQP's case.
+    kind = "sqp" if model == "linear" and measure == "sum" and not limits else "ipopt"
+    X = ca.vertcat(x, blk.variables, u)
+    solver = _nlp(f"design_average_{model}_{measure}", {"x": X, "f": f, "g": ca.vertcat(*g)}, kind)
+    return AverageProblem(solver, ca.Function("g_average", [X], [f]), blk.start, (ts, tp, w),
+                          blk.variables.numel(), u.numel(), np.concatenate(lbg), np.concatenate(ubg))
 
 
 def average_value(mech: Mechanism, measure: str, model: str, a, b, nodes=(16, 16)) -> np.ndarray:
@@ -211,36 +228,39 @@ def _bounds(mech):
 
 
 
-def _solve_average(mech, measure, model, nodes, start, limits):
+def _solve_average(mech, measure, model, nodes, start, limits, T_start=None):
+    """One IPOPT/SQP solve from a design `start` (with its node tensions T_start) or a previous x."""
     prob = average_problem(mech, measure, model, tuple(nodes), limits)
     m, h = mech.payload.nominal
     lbx, ubx = _bounds(mech)
-    p_nodes = prob.nodes[1][::nodes[0]]
+    ts, tp, _ = prob.nodes
     if len(start) == 2:       # a design: the elastica blocks start from the linear model
-        Q = formulation.group_inputs(mech, p_nodes, m, h, start[0], start[1])
-        x0 = np.concatenate([np.array(start) / _SCALE, np.array(prob.start(Q)).ravel()])
+        Q = formulation.group_inputs(mech, tp[::nodes[0]], m, h, start[0], start[1])
+        levels = measure_of(T_start, "max") if prob.n_levels else np.zeros(0)
+        x0 = np.concatenate([np.array(start) / _SCALE, np.array(prob.start(Q)).ravel(), levels])
     else:                     # a previous solution
         x0 = np.asarray(start)
-    lo, hi = prob.limit_bounds
-    sol = prob.solver(x0=x0, lbx=np.concatenate([lbx, np.full(prob.n_extra, -np.inf)]),
-                      ubx=np.concatenate([ubx, np.full(prob.n_extra, np.inf)]),
-                      lbg=np.concatenate([np.zeros(prob.n_eq), lo]), ubg=np.concatenate([np.zeros(prob.n_eq), hi]))
+    free = np.full(prob.n_extra + prob.n_levels, np.inf)
+    sol = prob.solver(x0=x0, lbx=np.concatenate([lbx, -free]), ubx=np.concatenate([ubx, free]),
+                      lbg=prob.lbg, ubg=prob.ubg)
     return np.array(sol["x"]).ravel(), float(sol["f"]), prob.solver
 
 
 def design_average(mech, measure, model="linear", starts=PAPER_STARTS, nodes=(16, 16)) -> DesignResult:
     t = time.perf_counter()
-    ts, tp, _ = quadrature(mech, *nodes)
+    ts, tp, w = quadrature(mech, *nodes)
+    axes = ts[:nodes[0]], tp[::nodes[0]]
     runs = []
     for start in starts:
-        x, value, solver = _solve_average(mech, measure, model, nodes, start, limits=False)
+        T_start = grid_tensions(mech, model, *axes, *start)
+        x, value, solver = _solve_average(mech, measure, model, nodes, start, False, T_start)
         iters, status = solver_iterations(solver), solver_status(solver)
         ab = x[:2] * _SCALE
-        if _limit_violation(mech, tensions_at(mech, model, ts, tp, [ab[0]], [ab[1]])[0]).any():
+        if _limit_violation(mech, grid_tensions(mech, model, *axes, *ab)).any():
             x, value, solver = _solve_average(mech, measure, model, nodes, x, limits=True)
             iters, status = iters + solver_iterations(solver), solver_status(solver)
             ab = x[:2] * _SCALE
-        v0 = float(average_value(mech, measure, model, [start[0]], [start[1]], nodes)[0])
+        v0 = float(measure_of(T_start, measure) @ w)
         runs.append((tuple(start), (float(ab[0]), float(ab[1])), value, status, iters, v0))
     best = min((r for r in runs if r[3] in ("solved", "acceptable")), key=lambda r: r[2], default=runs[0])
     return DesignResult("average", measure, model, best[1][0], best[1][1], best[2], best[0], best[5],
@@ -302,7 +322,14 @@ def _continuous_max(mech, measure, model, a, b, ts, tp, T_grid, starts=2):
     best = (float(np.nanmax(values)), float(ts[np.nanargmax(values)]), float(tp[np.nanargmax(values)]))
     dts, dtp = math.pi / 4 / 45, mech.theta_p_max / 40
     n_extra = blk.variables.numel()
-    for k in np.argsort(-np.where(np.isnan(values), -np.inf, values))[:starts]:
+    picked = []
+    for k in np.argsort(-np.where(np.isnan(values), -np.inf, values)):
+        if len(picked) == starts:
+            break
+        # A start within a grid cell of a better one climbs the same local maximum.
+        if any(abs(ts[k] - ts[j]) <= dts * 1.01 and abs(tp[k] - tp[j]) <= dtp * 1.01 for j in picked):
+            continue
+        picked.append(k)
         w = np.ones(4) if measure == "sum" else np.eye(4)[int(np.nanargmax(T_grid[k]))]
         p = [a, b, *w]
         x0 = np.concatenate([[ts[k], tp[k]], _pose_start(mech, model, blk, tp[k], a, b)])

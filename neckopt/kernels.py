@@ -13,11 +13,16 @@ If the C compiler is missing, or NECKOPT_JIT=0, the same Functions run in CasADi
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import functools
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import warnings
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -128,31 +133,122 @@ def _pose_kernel(mech: Mechanism) -> ca.Function:
                        [s.name() for s in syms], ["T", "l", "r"])
 
 
-def grid_kernel(mech: Mechanism, ns: int, np_: int) -> Batch:
-    return _grid_kernel(physics(mech), ns, np_)
+_LOOPS = r"""
+#include <stddef.h>
+#define N_ARG 15
+#define N_RES 3
+
+/* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the five scalars
+   (t0, m, h, a, b) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
+void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
+                  const double* sc, double* T, double* l, double* r) {
+  long long j;
+  #pragma omp parallel for schedule(static)
+  for (j = 0; j < np; ++j) {
+    casadi_real w[W_SIZE];
+    casadi_int iw[IW_SIZE + 1];
+    const casadi_real* arg[N_ARG + ARG_EXTRA];
+    casadi_real* res[N_RES + RES_EXTRA];
+    long long k, i;
+    for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
+    for (i = 0; i < 5; ++i) arg[10 + i] = sc + i;
+    for (k = 0; k < ns; ++k) {
+      long long n = j * ns + k;
+      arg[0] = cs + k; arg[1] = ss + k;
+      res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
+      KERNEL(arg, res, iw, w, 0);
+    }
+  }
+}
+
+/* Arbitrary poses: every input given per pose (columns of `in`, n x 15, row-major). */
+void neckopt_poses(long long n, const double* in, double* T, double* l, double* r) {
+  long long k;
+  #pragma omp parallel for schedule(static)
+  for (k = 0; k < n; ++k) {
+    casadi_real w[W_SIZE];
+    casadi_int iw[IW_SIZE + 1];
+    const casadi_real* arg[N_ARG + ARG_EXTRA];
+    casadi_real* res[N_RES + RES_EXTRA];
+    long long i;
+    for (i = 0; i < N_ARG; ++i) arg[i] = in + N_ARG * k + i;
+    res[0] = T + 4 * k; res[1] = l + 4 * k; res[2] = r + k;
+    KERNEL(arg, res, iw, w, 0);
+  }
+}
+"""
 
 
-@functools.lru_cache(maxsize=64)
-def _grid_kernel(mech: Mechanism, ns: int, np_: int) -> Batch:
-    """T, l (4 per pose) and the balance residual on an ns x np_ tensor grid, theta_s fastest.
+class PoseLoops:
+    """The pose kernel generated to C by CasADi, called in OpenMP loops written here, compiled with
+    gcc and called through ctypes on numpy memory: no copies of the per-theta_p inputs (which
+    CasADi's map with non-repeated inputs makes) and no per-pose Python."""
 
-    Inputs: cos_s, sin_s [ns]; theta_p, cos_p, sin_p, s0, F1, M, S, delta [np_]; t0, m, h, a, b.
-    """
-    k = _pose_kernel(mech)
-    inner = k.map("grid_row", "serial", ns, list(range(2, 15)), [])
-    outer = parallel_map(inner, np_, "grid", [0, 1, 10, 11, 12, 13, 14])
-    return Batch(compile_function(f"grid_{ns}x{np_}", outer))
+    def __init__(self, kernel: ca.Function):
+        d = tempfile.mkdtemp(prefix="neckopt_")
+        name = "neckopt_pose"
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(ca.Function(name, kernel.sx_in(), kernel.call(kernel.sx_in())))
+        cg.generate(d + os.sep)
+        src = Path(d) / f"{name}.c"
+        defs = (f"#define KERNEL {name}\n#define W_SIZE {max(kernel.sz_w(), 1)}\n#define IW_SIZE {kernel.sz_iw()}\n"
+                f"#define ARG_EXTRA {kernel.sz_arg()}\n#define RES_EXTRA {kernel.sz_res()}\n")
+        src.write_text(src.read_text() + defs + _LOOPS)
+        lib = Path(d) / f"{name}.so"
+        subprocess.run(["gcc", *_FLAGS, "-shared", "-fPIC", str(src), "-o", str(lib)], check=True,
+                       capture_output=True)
+        self.lib = ctypes.CDLL(str(lib))
+        ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+        self.lib.neckopt_grid.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ptr] * 7
+        self.lib.neckopt_poses.argtypes = [ctypes.c_longlong] + [ptr] * 4
+        shutil.rmtree(d, ignore_errors=True)     # the library stays mapped
+
+    def grid(self, cs, ss, pp, sc):
+        ns, np_ = len(cs), len(pp)
+        T, l, r = np.empty((np_, ns, 4)), np.empty((np_, ns, 4)), np.empty((np_, ns))
+        self.lib.neckopt_grid(ns, np_, *(np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)), T, l, r)
+        return T, l, r
+
+    def poses(self, columns):
+        inp = np.ascontiguousarray(np.column_stack(columns), dtype=float)
+        n = len(inp)
+        T, l, r = np.empty((n, 4)), np.empty((n, 4)), np.empty(n)
+        self.lib.neckopt_poses(n, inp, T, l, r)
+        return T, l, r
 
 
-def pose_kernel(mech: Mechanism, chunk: int) -> Batch:
-    return _pose_batch(physics(mech), chunk)
+class VMLoops:
+    """The same interface in CasADi's virtual machine (no C compiler, or NECKOPT_JIT=0)."""
+
+    def __init__(self, kernel: ca.Function):
+        self.kernel = kernel
+
+    def grid(self, cs, ss, pp, sc):
+        ns, np_ = len(cs), len(pp)
+        cols = [np.tile(cs, np_), np.tile(ss, np_)] + [np.repeat(pp[:, i], ns) for i in range(8)] + \
+            [np.full(ns * np_, v) for v in sc]
+        T, l, r = self.poses(cols)
+        return T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
+
+    def poses(self, columns):
+        n = len(columns[0])
+        out = self.kernel.map(n)(*(ca.DM(np.asarray(c, dtype=float)).T for c in columns))
+        return np.array(out[0]).reshape(n, 4), np.array(out[1]).reshape(n, 4), np.array(out[2]).ravel()
+
+
+def pose_loops(mech: Mechanism):
+    return _pose_loops(physics(mech))
 
 
 @functools.lru_cache(maxsize=16)
-def _pose_batch(mech: Mechanism, chunk: int) -> Batch:
-    """The pose kernel over `chunk` arbitrary poses (every input per pose)."""
-    k = _pose_kernel(mech)
-    return Batch(compile_function(f"poses_{chunk}", parallel_map(k, chunk, "poses")))
+def _pose_loops(mech: Mechanism):
+    kernel = _pose_kernel(mech)
+    if jit_enabled():
+        try:
+            return PoseLoops(kernel)
+        except (OSError, subprocess.CalledProcessError) as err:
+            warnings.warn(f"neckopt: compiling the pose kernel failed ({err}); using CasADi's virtual machine")
+    return VMLoops(kernel)
 
 
 def _inplane_outputs(mech: Mechanism, spine: str) -> ca.Function:
@@ -198,17 +294,10 @@ def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,
          t0: float, m: float, h: float, a: float | None = None, b: float | None = None):
     """T, l (NP, NS, 4) and residual (NP, NS) from in-plane solutions sol (NP x >= 5)."""
-    ns, np_ = len(theta_s), len(theta_p)
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
-    T, l, r = grid_kernel(mech, ns, np_)(
-        np.cos(theta_s), np.sin(theta_s), theta_p, np.cos(theta_p), np.sin(theta_p),
-        *sol[:, :5].T, t0, m, h, a, b)
-    return T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
-
-
-#: Batch sizes of the compiled pose kernel: small batches (searches, checks) use the small one.
-POSE_CHUNKS = (64, 4096)
+    pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])
+    return pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp, np.array([t0, m, h, a, b], dtype=float))
 
 
 def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, b=None):
@@ -217,17 +306,8 @@ def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, 
     a, b default to the mechanism's radii; arrays give each pose its own design.
     """
     n = len(theta_s)
-    chunk = POSE_CHUNKS[0] if n <= POSE_CHUNKS[0] else POSE_CHUNKS[1]
-    kernel = pose_kernel(mech, chunk)
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
     cols = [np.cos(theta_s), np.sin(theta_s), theta_p, np.cos(theta_p), np.sin(theta_p),
             *sol[:, :5].T, *(np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in (t0, m, h, a, b))]
-    T, l, r = np.empty((n, 4)), np.empty((n, 4)), np.empty(n)
-    for lo in range(0, n, chunk):
-        hi = min(lo + chunk, n)
-        block = [np.resize(c[lo:hi], chunk) for c in cols]
-        To, lo_, ro = kernel(*block)
-        T[lo:hi], l[lo:hi], r[lo:hi] = (To.reshape(chunk, 4)[:hi - lo], lo_.reshape(chunk, 4)[:hi - lo],
-                                        ro[:hi - lo])
-    return T, l, r
+    return pose_loops(mech).poses(cols)
