@@ -10,7 +10,7 @@ from .config import ConfigError, InputError, Mechanism, load_config
 from .report import (Progress, markdown_table, solution_text, solutions_csv, table, to_json,
                      workspace_files, write_atomic, write_files)
 from .result import Solution, Solutions
-from .statics import METHODS, MODELS, solve, solve_poses
+from .statics import METHODS, MODELS, solve, solve_grid, solve_poses
 from .design import DesignResult, design, design_files, scan as design_scan, surface as design_surface
 from .study import run_study
 from .workspace import WorkspaceResult, analyse as workspace, parse_grid
@@ -46,5 +46,5 @@ def yaml_text(data: dict) -> str:
 
 __all__ = ["bench_machine", "bench_markdown", "bench_run", "PROTOTYPE_CONFIG", "DesignResult", "design", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
            "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
-           "describe", "load_config", "solve", "solve_poses", "solution_text", "solutions_csv",
+           "describe", "load_config", "solve", "solve_grid", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS"]

@@ -117,15 +117,15 @@ def linear_grid(mech: Mechanism, ts, tp, t0):
 
 # --- elastica by shooting --------------------------------------------------------------------
 
-def _shoot(M, F1, s0, F2, beta, t0):
+def _shoot(M, F1, s0, F2, beta, t0, rtol=1e-10):
     """Integrate (18) from the clamped base; return s(t0) - s0 and s'(t0)."""
     def rhs(t, y):
         return [y[1], (M + F2 * (s0 - y[0]) + F1 * (t0 - t)) * (1 + y[1] ** 2) ** 1.5 / beta]
-    sol = integrate.solve_ivp(rhs, (0, t0), [0.0, 0.0], method="DOP853", rtol=1e-10, atol=1e-12)
+    sol = integrate.solve_ivp(rhs, (0, t0), [0.0, 0.0], method="DOP853", rtol=rtol, atol=rtol * 1e-2)
     return sol.y[0, -1] - s0, sol.y[1, -1]
 
 
-def elastica_inplane(mech: Mechanism, tp: np.ndarray, t0: float, start=None):
+def elastica_inplane(mech: Mechanism, tp: np.ndarray, t0: float, start=None, rtol=1e-10):
     """s0, F1, M, S, delta per theta_p: fsolve on shooting + the in-plane balance, from the linear model."""
     F2, beta, m, h, g = _params(mech, t0)
     lin = np.column_stack(linear_inplane(mech, tp, t0) if start is None else start)
@@ -134,7 +134,7 @@ def elastica_inplane(mech: Mechanism, tp: np.ndarray, t0: float, start=None):
     for j, theta_p in enumerate(tp):
         def equations(z):
             s0, F1, M, S, delta = z * scale
-            end, slope = _shoot(M, F1, s0, F2, beta, t0)
+            end, slope = _shoot(M, F1, s0, F2, beta, t0, rtol)
             V, arm = _geometry(np.zeros(1), np.array([theta_p]), t0, np.array([s0]),
                                mech.base_radius, mech.platform_radius)
             Tp = S + delta / 2 * _DIR[0]

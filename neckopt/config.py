@@ -347,7 +347,7 @@ def load_config(path: str | Path) -> Mechanism:
 
 # --- study files (problems/*.yaml) --------------------------------------------------------------
 
-PROBLEMS = ("workspace", "design", "suite")
+PROBLEMS = ("workspace", "design", "validation", "suite")
 
 
 @dataclass(frozen=True)
@@ -368,6 +368,7 @@ class Study:
 _STUDY_SETTINGS = {
     "workspace": {"grid", "theta_p_max_deg", "t0"},
     "design": {"objective", "measure", "start", "starts", "surface_grid"},
+    "validation": {"designs"},
     "suite": set(),
 }
 

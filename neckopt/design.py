@@ -29,7 +29,6 @@ import numpy as np
 
 from . import formulation, kernels
 from .config import Mechanism
-from .model import pose_tensions
 from .problem import nlp_solver, solver_iterations, solver_status
 
 OBJECTIVES = ("average", "minmax")
@@ -341,7 +340,10 @@ def _continuous_max(mech, measure, model, a, b, ts, tp, T_grid, starts=2):
         if solver_status(solver) not in ("solved", "acceptable"):
             continue
         x = np.array(sol["x"]).ravel()
-        v = float(measure_of(np.array(tensions_fn(x, p)).ravel(), measure))
+        # The linear tensions are explicit in the pose; the elastica's are re-solved by Newton at
+        # the found pose, so a loosely converged collocation block cannot report a false maximum.
+        v = float(measure_of(np.array(tensions_fn(x, p)).ravel(), measure)) if model == "linear" else \
+            float(measure_values(mech, measure, model, [x[0]], [x[1]], a, b)[0])
         if v > best[0]:
             best = (v, float(x[0]), float(x[1]))
     return best
@@ -425,7 +427,9 @@ def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds
                 break
             new = [(float(cts[k]), float(ctp[k])) for k in np.argsort(-vals)[:2]] + [(worst[1], worst[2])]
             new += [(float(cts[k]), float(ctp[k])) for k in np.argsort(-violation)[:2] if violation[k] > 0]
-            active += [p for p in new if p not in active]
+            for p in new:
+                if p not in active:
+                    active.append(p)
             x0 = x[:2]
         runs.append((tuple(start), (float(ab[0]), float(ab[1])), z, status, iters, z0))
         details.append((tuple(active), worst[0], rounds, z0))

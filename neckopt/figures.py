@@ -92,3 +92,27 @@ def objective_surface(A, B, G, optimum, title, label) -> bytes:
     ax.set(xlabel="base radius a [mm]", ylabel="platform radius b [mm]", title=title)
     ax.legend()
     return _png(fig)
+
+
+def error_maps(ts, tp, E, per_tp) -> bytes:
+    """The linear model's relative error against the elastica: s0, F1, M vs theta_p, and each
+    tension over the workspace (polar maps, %)."""
+    fig = plt.figure(figsize=(13, 7.5))
+    ax = fig.add_subplot(2, 3, 1)
+    R = np.degrees(tp)
+    for key, style in (("s0", "-"), ("F1", "--"), ("M", "-.")):
+        ax.plot(R, 100 * np.asarray(per_tp[key]), style, label=key)
+    ax.set_xlabel("θp [deg]")
+    ax.set_ylabel("(linear − elastica) / elastica [%]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax.set_title("in-plane loads", fontsize=10)
+    lim = np.nanmax(np.abs(100 * E)) or 1.0
+    for i in range(4):
+        pax = fig.add_subplot(2, 3, 2 + i + (i >= 2), projection="polar")
+        T, Z = _closed(ts, 100 * E[:, :, i])
+        mesh = pax.pcolormesh(T, R, Z, cmap="coolwarm", vmin=-lim, vmax=lim, shading="nearest")
+        pax.set_title(f"T{i + 1} error [%]", fontsize=10)
+        pax.set_yticklabels([])
+    fig.colorbar(mesh, ax=fig.axes, shrink=0.6, label="(linear − elastica) / elastica [%]")
+    return _png(fig)

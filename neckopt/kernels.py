@@ -77,7 +77,8 @@ def compile_function(name: str, f: ca.Function) -> ca.Function:
     if not jit_enabled():
         return f
     opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_options": {"flags": _FLAGS, "linker_flags": ["-fopenmp"], "verbose": False}}
+            "jit_options": {"flags": _FLAGS, "linker_flags": ["-fopenmp"], "verbose": False,
+                            "directory": tempfile.gettempdir() + os.sep}}
     try:
         return ca.Function(name, args, f.call(args), f.name_in(), f.name_out(), opts)
     except RuntimeError as err:        # no compiler: stay correct, just slower

@@ -197,21 +197,3 @@ def _inplane_function(Q, out) -> ca.Function:
     f = ca.Function("elastica_inplane_q", [Q], out)
     return ca.Function("elastica_inplane", qs, f(ca.vertcat(*qs)), list(INPLANE),
                        ["s0", "F1", "M", "S", "delta", "s", "r"])
-
-
-@functools.lru_cache(maxsize=32)
-def pose_tensions(mech: Mechanism, spine: str = "linear") -> ca.Function:
-    """(theta_s, theta_p, t0, m, h, a, b) -> T[4] (1x4), differentiable in every input.
-
-    Linear: the closed form. Elastica: the collocated in-plane Newton solve, whose derivatives
-    CasADi takes by the implicit function theorem.
-    """
-    model = build_model(mech)
-    sym = ca.SX.sym if spine == "linear" else ca.MX.sym    # a rootfinder lives in MX only
-    theta_s, theta_p, t0, m, h, a, b = pose = [sym(n) for n in POSE]
-    if spine == "linear":
-        s0, _, _, S, delta = model.linear_inplane(theta_p, t0, m, h, a, b)[:5]
-    else:
-        s0, _, _, S, delta = build_elastica(mech).inplane(theta_p, t0, m, h, a, b)[:5]
-    T, _ = model.tensions(theta_s, theta_p, t0, s0, S, delta, a, b)
-    return ca.Function(f"pose_tensions_{spine}", pose, [T], list(POSE), ["T"])

@@ -9,6 +9,8 @@ regular at every pose, theta_s = k pi / 2 included.
 from __future__ import annotations
 
 import functools
+import os
+import tempfile
 from dataclasses import dataclass
 
 import casadi as ca
@@ -41,7 +43,7 @@ SQP_DEFAULTS = {
 def jit_options(level: str = "-O1") -> dict:
     """Options that make CasADi compile a Function (or an NLP's Functions) with the system gcc."""
     return {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_options": {"flags": [level], "verbose": False}}
+            "jit_options": {"flags": [level], "verbose": False, "directory": tempfile.gettempdir() + os.sep}}
 
 
 def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | None = None,

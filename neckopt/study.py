@@ -33,5 +33,10 @@ def run_study(path: str | Path, quiet: bool = False) -> list[Path]:
                      progress=Progress(f"workspace {mech.name}", quiet))
         write_files(study.output, workspace_files(ws))
         return [study.output]
+    if study.problem == "validation":
+        from . import validation
+        v = validation.run(mech, with_designs=bool(study.setting("designs", True)))
+        write_files(study.output, validation.files(v, mech))
+        return [study.output]
     from .design import run_design_study
     return run_design_study(study, mech, quiet)

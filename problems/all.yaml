@@ -1,4 +1,5 @@
-# Every study: the prototype's workspace and the paper's eight design cases (Tables 2 and 3).
+# Every study: the prototype's workspace and the paper's eight design cases (Tables 2 and 3),
+# the same with the elastica spine, and the elastica's validation.
 problem: suite
 description: All studies of the paper's prototype.
 studies:
@@ -11,3 +12,9 @@ studies:
   - design_minmax_sum_start2.yaml
   - design_minmax_max_start1.yaml
   - design_minmax_max_start2.yaml
+  - workspace_gao2012_elastica.yaml
+  - design_average_sum_elastica.yaml
+  - design_average_max_elastica.yaml
+  - design_minmax_sum_elastica.yaml
+  - design_minmax_max_elastica.yaml
+  - elastica_validation.yaml

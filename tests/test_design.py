@@ -1,6 +1,5 @@
 """Optimal cable placement: gradients, brute force, limits, study files."""
 import json
-import math
 
 import casadi as ca
 import numpy as np

@@ -1,10 +1,12 @@
 """The elastica spine (18): collocation accuracy, agreement with the linear model, cross-method."""
+import json
 import math
 
 import numpy as np
 import pytest
 
 from neckopt import solve, solve_poses
+from neckopt.design import average_value, design_average
 from neckopt.model import build_elastica
 
 DEG = math.pi / 180
@@ -50,3 +52,45 @@ def test_elastica_at_20_deg__differs_from_linear_as_expected(mech):
     lin, ela = solve(mech, 0.3, 20 * DEG), solve(mech, 0.3, 20 * DEG, model="elastica")
     assert (lin.s0 - ela.s0) / lin.s0 == pytest.approx(0.029, abs=0.005)
     assert (lin.M - ela.M) / lin.M == pytest.approx(0.084, abs=0.01)
+
+
+@pytest.mark.parametrize("ts_deg,tp_deg", [(33.0, 17.0), (101.0, 7.5), (250.0, 19.0)])
+def test_solve_json__matches_independent_shooting(capsys, ts_deg, tp_deg):
+    # Held-out poses against scipy's DOP853 shooting of (18) at rtol 1e-12 (baselines.py).
+    from neckopt import baselines, load_config
+    from neckopt.cli import main
+    from conftest import PROTOTYPE
+    assert main(["solve", str(PROTOTYPE), "--theta-s", str(ts_deg), "--theta-p", str(tp_deg),
+                 "--model", "elastica", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    mech = load_config(PROTOTYPE)
+    s0, F1, M, S, delta = baselines.elastica_inplane(mech, np.array([tp_deg * DEG]), mech.t0, rtol=1e-12)
+    T, _, _ = baselines.grid_tensions(mech, np.array([ts_deg * DEG]), np.array([tp_deg * DEG]), mech.t0,
+                                      s0, F1, M, S, delta)
+    for key, ref in (("s0", s0[0]), ("F1", F1[0]), ("M", M[0])):
+        assert d[key] == pytest.approx(ref, rel=1e-8)
+    np.testing.assert_allclose(d["tensions"], T[0, 0], rtol=1e-8)
+    assert d["residual"] <= 1e-9
+
+
+def test_simultaneous_design__optimum_is_the_nested_objective_minimum(mech):
+    # The simultaneous NLP (spring collocated inside) must give the value that the batched Newton
+    # solves give at its optimum, and no neighbouring design may do better.
+    nodes = (6, 6)
+    res = design_average(mech, "sum", "elastica", starts=((0.05, 0.06),), nodes=nodes)
+    assert res.status == "solved"
+    assert average_value(mech, "sum", "elastica", [res.a], [res.b], nodes)[0] == pytest.approx(res.value, rel=1e-9)
+    lo, hi = mech.base_radius_bounds
+    for da, db in ((1e-3, 0), (-1e-3, 0), (0, 1e-3), (0, -1e-3)):
+        a, b = min(max(res.a + da, lo), hi), min(max(res.b + db, lo), hi)
+        assert average_value(mech, "sum", "elastica", [a], [b], nodes)[0] >= res.value * (1 - 1e-12)
+
+
+def test_validation__observed_orders(mech):
+    from neckopt import validation
+    mesh = validation.mesh_convergence(mech, mesh=(6, 8, 10, 12), poses_deg=(15.0,))
+    errors = [r["s0"] for r in mesh["rows"]]
+    assert all(b < a / 5 for a, b in zip(errors, errors[1:]))
+    small = validation.small_angles(mech)
+    assert small["log_slope_small_angles"]["s0"] == pytest.approx(2.0, abs=0.05)
+    assert small["log_slope_small_angles"]["M"] == pytest.approx(2.0, abs=0.05)
