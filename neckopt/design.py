@@ -412,16 +412,18 @@ def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds
         z0 = float(np.nanmax(measure_of(grid_tensions(mech, model, *axes, *start), measure)))
         iters, rounds, status = 0, 0, "failed"
         ab, z, worst = tuple(start), z0, (np.nan,)
+        checked = (None,)
         for rounds in range(1, max_rounds + 1):
             sol, solver = _epigraph(mech, measure, model, active, x0, z)
             iters += solver_iterations(solver)
             status = solver_status(solver)
             x = np.array(sol["x"]).ravel()
             ab, z = (x[0] * _SCALE, x[1] * _SCALE), float(x[2])
-            T = grid_tensions(mech, model, *axes, *ab)
-            vals = measure_of(T, measure)
-            worst = _continuous_max(mech, measure, model, *ab, cts, ctp, T)
-            violation = _limit_violation(mech, T)
+            if ab != checked[0]:     # the same design (often a corner of the box) is checked once
+                T = grid_tensions(mech, model, *axes, *ab)
+                checked = (ab, measure_of(T, measure), _continuous_max(mech, measure, model, *ab, cts, ctp, T),
+                           _limit_violation(mech, T))
+            _, vals, worst, violation = checked
             if status not in ("solved", "acceptable") or (
                     worst[0] <= z * (1 + EXCHANGE_RTOL) and not violation.any()):
                 break

@@ -77,6 +77,7 @@ def compile_function(name: str, f: ca.Function) -> ca.Function:
     if not jit_enabled():
         return f
     opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
+            "jit_name": "neckopt_jit",
             "jit_options": {"flags": _FLAGS, "linker_flags": ["-fopenmp"], "verbose": False,
                             "directory": tempfile.gettempdir() + os.sep}}
     try:
@@ -138,13 +139,15 @@ _LOOPS = r"""
 #include <stddef.h>
 #define N_ARG 15
 #define N_RES 3
+/* Below this many poses a thread team costs more than it saves. */
+#define PARALLEL_MIN 4096
 
 /* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the five scalars
    (t0, m, h, a, b) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
 void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
                   const double* sc, double* T, double* l, double* r) {
   long long j;
-  #pragma omp parallel for schedule(static)
+  #pragma omp parallel for schedule(static) if (ns * np >= PARALLEL_MIN)
   for (j = 0; j < np; ++j) {
     casadi_real w[W_SIZE];
     casadi_int iw[IW_SIZE + 1];
@@ -165,7 +168,7 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
 /* Arbitrary poses: every input given per pose (columns of `in`, n x 15, row-major). */
 void neckopt_poses(long long n, const double* in, double* T, double* l, double* r) {
   long long k;
-  #pragma omp parallel for schedule(static)
+  #pragma omp parallel for schedule(static) if (n >= PARALLEL_MIN)
   for (k = 0; k < n; ++k) {
     casadi_real w[W_SIZE];
     casadi_int iw[IW_SIZE + 1];
@@ -276,7 +279,9 @@ def inplane_kernel(mech: Mechanism, spine: str) -> Batch:
 @functools.lru_cache(maxsize=16)
 def _inplane_batch(mech: Mechanism, spine: str) -> Batch:
     """_inplane_outputs over CHUNK keys (6 x CHUNK in, 7 x CHUNK out), in parallel."""
-    f = parallel_map(_inplane_outputs(mech, spine), CHUNK, "inplane")
+    # The closed form takes microseconds: a thread team would cost more than it saves.
+    f = _inplane_outputs(mech, spine).map(CHUNK, "serial") if spine == "linear" else \
+        parallel_map(_inplane_outputs(mech, spine), CHUNK, "inplane")
     return Batch(compile_function(f"inplane_{spine}_{CHUNK}", f))
 
 

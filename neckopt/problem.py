@@ -8,6 +8,7 @@ regular at every pose, theta_s = k pi / 2 included.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import tempfile
@@ -43,7 +44,7 @@ SQP_DEFAULTS = {
 def jit_options(level: str = "-O1") -> dict:
     """Options that make CasADi compile a Function (or an NLP's Functions) with the system gcc."""
     return {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_options": {"flags": [level], "verbose": False, "directory": tempfile.gettempdir() + os.sep}}
+            "jit_name": "neckopt_nlp", "jit_options": {"flags": [level], "verbose": False}}
 
 
 def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | None = None,
@@ -54,8 +55,20 @@ def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | 
     opts = merge_options(ipopt_options) if kind == "ipopt" else dict(SQP_DEFAULTS)
     if jit and jit_enabled():
         opts.update(jit_options())
-    with quiet():       # qpOASES prints its licence banner when a solver is built
+    # qpOASES prints its licence banner when a solver is built; nlpsol writes its generated C in
+    # the working directory (whatever jit_options say): build in the temporary directory.
+    with quiet(), _working_directory(tempfile.gettempdir()):
         return ca.nlpsol(name, "ipopt" if kind == "ipopt" else "sqpmethod", nlp, opts)
+
+
+@contextlib.contextmanager
+def _working_directory(path):
+    here = os.getcwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(here)
 
 
 def solver_status(solver: ca.Function) -> str:
