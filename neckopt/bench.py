@@ -185,7 +185,13 @@ def markdown(timings: list[Timing], info: dict, quick: bool) -> str:
              table(timings), "", "## What each workload is and how the answers compare", ""]
     for t in timings:
         lines += [f"* **{t.name}** ({t.reps} reps): {t.detail}."]
-    lines += ["", "## Where neckopt's time goes (cProfile of one run, cumulative share)", ""]
+    lines += ["", "## Where neckopt's time goes", "",
+              "cProfile of one neckopt run per workload, share of the run's self time (compiled code counts "
+              "where Python calls it). `kernels.py:grid` is the compiled pose loop (tensions, lengths, "
+              "six-component residual of every pose); `kernels.py:__call__` the compiled in-plane solves "
+              "(closed form or the elastica's Newton, once per distinct bend); `Function_call` a CasADi "
+              "NLP solver (IPOPT or the SQP with its compiled derivatives); `_finish` and `solve_grid` the "
+              "numpy bookkeeping of statuses and NaN masks for every pose.", ""]
     for t in timings:
         lines += [f"* **{t.name}**: " + "; ".join(f"`{p['function']}` {100 * p['share']:.0f} %" for p in t.profile)]
     return "\n".join(lines) + "\n"

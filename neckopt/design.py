@@ -307,7 +307,10 @@ def _worst_pose_problem(mech, model):
     m, h = mech.payload.nominal
     blk = formulation.tensions(mech, model, z[0], z[1], m, h, p[0], p[1])
     x = ca.vertcat(z, blk.variables)
-    solver = _nlp("worst_pose", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations}, "sqp")
+    # Two variables on the linear spine: the SQP's case. With the elastica's collocation block
+    # (equality constrained) qpOASES' SQP is not reliable; IPOPT is.
+    solver = _nlp(f"worst_pose_{model}", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations},
+                  "sqp" if model == "linear" else "ipopt")
     return solver, blk, ca.Function("worst_pose_T", [x, p], [blk.T])
 
 

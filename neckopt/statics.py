@@ -228,6 +228,10 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
     if not np.isfinite(T).all():        # the per-pose check is slow on 10^5 rows: only when needed
         bad_numbers |= ~np.isfinite(T).all(axis=1)
     code[(code == CODE["solved"]) & (bad_numbers | (residual > tol))] = CODE["singular"]
+    # The physical branch has s0 >= 0 for theta_p > 0 (SPEC 2); far outside the workspace (theta_p
+    # near 80 deg at the prototype) the roots left are not it.
+    off_branch = (np.asarray(s0, dtype=float) < 0) & (tp > 0) & (code <= CODE["acceptable"])
+    code[off_branch] = CODE["no_equilibrium"] if model == "linear" else CODE["failed"]
     dead = code > CODE["acceptable"]
     status = _STATUS_NAMES[code]
     F2 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float)

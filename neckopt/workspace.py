@@ -196,7 +196,8 @@ def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float):
     blk = formulation.tensions(mech, spine, z[0], z[1], z[2], z[3], mech.base_radius, mech.platform_radius, t0=t0)
     x = ca.vertcat(z, blk.variables)
     solver = nlp_solver("continuous_extreme", {"x": x, "p": w, "f": sense * ca.dot(blk.T, w),
-                                               "g": blk.equations}, "sqp")
+                                               "g": blk.equations}, "sqp" if spine == "linear" else "ipopt",
+                        _QUIET_IPOPT)
     return solver, blk
 
 

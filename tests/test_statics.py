@@ -130,3 +130,12 @@ def test_bad_pose__raises_input_error(mech):
         solve(mech, 0.0, 0.1, t0=0.2)
     with pytest.raises(InputError, match="closed form"):
         solve(mech, 0.0, 0.1, model="elastica", method="closed-form")
+
+
+def test_far_outside_the_workspace__a_negative_root_is_not_returned(mech):
+    # At 80 deg of bend the closed form's remaining root (and Newton's limit) has s0 < 0: not the
+    # physical branch (SPEC 2), so it is reported, not returned.
+    lin = solve(mech, 0.0, math.radians(80))
+    assert lin.status == "no_equilibrium" and math.isnan(lin.s0)
+    ela = solve(mech, 0.0, math.radians(80), model="elastica", method="newton")
+    assert ela.status == "failed" and math.isnan(ela.tensions[0])

@@ -108,3 +108,17 @@ def test_grid_convention__spec(mech):
     ws = analyse(mech, (4, 2), theta_p_max=math.radians(10))
     np.testing.assert_allclose(np.degrees(ws.theta_s), [0, 90, 180, 270])
     np.testing.assert_allclose(np.degrees(ws.theta_p), [5, 10])
+
+
+def test_elastica_payload_extremes__simultaneous_nlp_matches_brute_force(boxed):
+    # The payload NLP carries a collocation block per (pose, cable): its extremes must be those of
+    # brute-force Newton solves over the box, and the continuous search must not do worse.
+    ws = analyse(boxed, (6, 3), model="elastica")
+    ts, tp = ws.nominal.theta_s, ws.nominal.theta_p
+    brute = np.array([solve_poses(boxed, ts, tp, model="elastica", method="newton", mass=m, com_height=h).tensions
+                      for m in np.linspace(0.05, 1.5, 7) for h in np.linspace(0.0, 0.15, 7)])
+    assert np.all(ws.low <= brute.min(axis=0) + 1e-9) and np.all(ws.high >= brute.max(axis=0) - 1e-9)
+    np.testing.assert_allclose(ws.low, brute.min(axis=0), rtol=2e-3)
+    np.testing.assert_allclose(ws.high, brute.max(axis=0), rtol=2e-3)
+    assert ws.continuous_max.tension >= ws.grid_max.tension - 1e-12
+    assert ws.stats["ipopt_min_status"] == "solved" and ws.stats["ipopt_max_status"] == "solved"
