@@ -11,6 +11,7 @@ Every pose is checked against all six components of (1)-(2).
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable
 
@@ -31,6 +32,10 @@ BATCH_METHOD = {"linear": "closed-form", "elastica": "newton"}
 
 #: A pose is "solved" when its balance residual is below RESIDUAL_RTOL * (F2 + m g) (N, N m).
 RESIDUAL_RTOL = 1e-10
+
+#: An elastica pose is "solved" only if |(18)| between the collocation nodes is below
+#: SPINE_RTOL * F2 t0 (N m); at the prototype and 20 deg it is ~1e-10 of that scale.
+SPINE_RTOL = 1e-6
 
 #: Fixed-width strings (not objects): grids of 10^5 statuses stay cheap. Batched paths pass
 #: int8 codes into STATUSES instead.
@@ -124,8 +129,36 @@ def _inplane_keys(mech, model, keys):
     if model == "linear":
         status[sol[:, 5] < 0] = CODE["no_equilibrium"]
     else:
-        status[~(sol[:, 5] <= RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2]))] = CODE["failed"]
+        tol = RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2])
+        lost = ~(sol[:, 5] <= tol) | ((sol[:, 0] < 0) & (keys[:, 0] > 0))
+        for k in np.flatnonzero(lost):
+            sol[k] = _continuation(mech, q[k])
+        status[~(sol[:, 5] <= tol) | ((sol[:, 0] < 0) & (keys[:, 0] > 0))] = CODE["failed"]
     return sol, status
+
+
+#: Steps of the continuation in theta_p for elastica solves that Newton from the linear guess loses.
+CONTINUATION_STEPS = 16
+
+
+def _continuation(mech, q):
+    """The elastica in-plane solve at q by continuation in theta_p from the straight spring, each
+    Newton solve started from the previous one (where the linear model is no longer a good guess)."""
+    em = build_elastica(mech)
+    rf = _continuation_rootfinder(mech)
+    zeta = np.array(em.start(np.r_[0.0, q[1:]])).ravel()
+    for theta_p in np.linspace(0.0, q[0], CONTINUATION_STEPS + 1)[1:]:
+        zeta = np.array(rf(zeta, np.r_[theta_p, q[1:]])).ravel()
+    z = zeta * em.scale
+    r = float(np.abs(np.array(em.equations(zeta, q))).max()) * float(spring.compression_load(mech.spring, mech.t0))
+    off = float(em.offnode(q[0], q[1], z[0], z[1], z[2], z[5:]))
+    return np.r_[z[:5], r, off]
+
+
+@functools.lru_cache(maxsize=8)
+def _continuation_rootfinder(mech):
+    return ca.rootfinder("elastica_continuation", "newton", build_elastica(mech).equations,
+                         {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False})
 
 
 def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, model: str = "linear",
@@ -222,19 +255,29 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
         residual = np.max(np.abs(r), axis=0)
     code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
         np.array([CODE[str(v)] for v in status], dtype=np.int8)
-    code = np.where(spring.buckling_parameter(mech.spring, t0s) >= 2 * math.pi, CODE["buckled"], code)
-    tol = RESIDUAL_RTOL * _load_scale(mech, t0s, ms)
+    # Grids share one t0 and payload: evaluate the spring quantities once, not per pose.
+    same = bool(len(t0s) and (t0s == t0s[0]).all() and (ms == ms[0]).all())
+    t0_eval, m_eval = (t0s[:1], ms[:1]) if same else (t0s, ms)
+    code = np.where(spring.buckling_parameter(mech.spring, t0_eval) >= 2 * math.pi, CODE["buckled"], code)
+    tol = RESIDUAL_RTOL * _load_scale(mech, t0_eval, m_eval)
     bad_numbers = ~np.isfinite(residual)
     if not np.isfinite(T).all():        # the per-pose check is slow on 10^5 rows: only when needed
         bad_numbers |= ~np.isfinite(T).all(axis=1)
     code[(code == CODE["solved"]) & (bad_numbers | (residual > tol))] = CODE["singular"]
+    if model == "elastica":
+        # A collocation that does not resolve (18) between its nodes is not a solution of (18):
+        # raise elastica.nodes (seen only for bends far outside the workspace).
+        F2t0 = np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float) * t0_eval
+        unresolved = ~(np.asarray(spine_residual, dtype=float) <= SPINE_RTOL * F2t0)
+        code[unresolved & (code <= CODE["acceptable"])] = CODE["failed"]
     # The physical branch has s0 >= 0 for theta_p > 0 (SPEC 2); far outside the workspace (theta_p
     # near 80 deg at the prototype) the roots left are not it.
     off_branch = (np.asarray(s0, dtype=float) < 0) & (tp > 0) & (code <= CODE["acceptable"])
     code[off_branch] = CODE["no_equilibrium"] if model == "linear" else CODE["failed"]
     dead = code > CODE["acceptable"]
-    status = _STATUS_NAMES[code]
-    F2 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float)
+    status = np.full(len(code), STATUSES[code[0]], dtype=STATUS_DTYPE) if len(code) and (code == code[0]).all() \
+        else _STATUS_NAMES[code]
+    F2 = np.broadcast_to(np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float), t0s.shape).copy()
     s0, F1, M, T, l = (np.asarray(v, dtype=float) for v in (s0, F1, M, T, l))
     if dead.any():
         s0, F1, M, T, l = (np.where(dead if v.ndim == 1 else dead[:, None], np.nan, v)

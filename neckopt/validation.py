@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import baselines, design, figures
+from . import baselines, design, figures, kernels
 from .config import Limits, Mechanism
 from .report import markdown_table, to_json
 from .statics import solve_grid, solve_poses
@@ -38,10 +38,17 @@ def mesh_convergence(mech: Mechanism, mesh=MESH, poses_deg=MESH_POSES_DEG) -> di
     T_ref, _, _ = baselines.grid_tensions(mech, ts[:1], tp, mech.t0, *ref)
     rows = []
     for n in mesh:
-        sol = solve_poses(mech.replace(elastica_nodes=n), ts, tp, model="elastica", method="newton")
-        err = {"s0": _rel(sol.s0, ref[0]).max(), "F1": _rel(sol.F1, ref[1]).max(), "M": _rel(sol.M, ref[2]).max(),
-               "tensions": _rel(sol.tensions, T_ref[:, 0, :]).max(),
-               "offnode_residual": float(np.nanmax(sol.spine_residual)), "status": sorted(set(map(str, sol.status)))}
+        # The raw collocated solution at every resolution (solve_poses would withhold the coarse
+        # ones, whose |(18)| between nodes exceeds its tolerance, and report them as failed).
+        m_n = mech.replace(elastica_nodes=n)
+        q = np.column_stack([tp, np.full(len(tp), mech.t0), *(np.full(len(tp), v) for v in mech.payload.nominal),
+                             np.full(len(tp), mech.base_radius), np.full(len(tp), mech.platform_radius)])
+        sol = kernels.inplane(m_n, "elastica", q)
+        T, _, _ = kernels.poses(m_n, ts, tp, mech.t0, *mech.payload.nominal, sol)
+        status = solve_poses(m_n, ts, tp, model="elastica", method="newton").status
+        err = {"s0": _rel(sol[:, 0], ref[0]).max(), "F1": _rel(sol[:, 1], ref[1]).max(),
+               "M": _rel(sol[:, 2], ref[2]).max(), "tensions": _rel(T, T_ref[:, 0, :]).max(),
+               "offnode_residual": float(np.nanmax(sol[:, 6])), "status": sorted(set(map(str, status)))}
         rows.append({"nodes": n, **{k: float(v) if not isinstance(v, list) else v for k, v in err.items()}})
     for prev, row in zip(rows, rows[1:]):
         e0, e1 = prev["s0"], row["s0"]
@@ -124,7 +131,8 @@ def files(v: Validation, mech: Mechanism) -> dict:
     """report.md, validation.json, linear_error.csv and the figures."""
     mesh_rows = [[r["nodes"], f"{r['s0']:.2e}", f"{r['F1']:.2e}", f"{r['M']:.2e}", f"{r['tensions']:.2e}",
                   f"{r['offnode_residual']:.1e}", "" if r.get("order_algebraic") is None else f"{r['order_algebraic']:.1f}",
-                  "" if r.get("rate_per_node") is None else f"{r['rate_per_node']:.2f}"] for r in v.mesh["rows"]]
+                  "" if r.get("rate_per_node") is None else f"{r['rate_per_node']:.2f}", ", ".join(r["status"])]
+                 for r in v.mesh["rows"]]
     sm = v.small
     small_rows = [[f"{a:g}"] + [f"{sm['relative_difference'][k][i]:.3e}" for k in ("s0", "M", "T4")]
                   + [f"{sm['difference_over_theta_p_squared']['M'][i]:.4f}"]
@@ -143,8 +151,10 @@ def files(v: Validation, mech: Mechanism) -> dict:
             "`order` is the algebraic order log(e_k/e_k+1)/log(n_k+1/n_k), `rate` the exponential rate "
             "-d ln e / dn: the order grows with n and the rate stays roughly constant — spectral "
             "(exponential) convergence — until the reference's own accuracy (~1e-11) is reached.", "",
-            markdown_table(["nodes", "s0", "F1", "M", "tensions", "|(18)| off nodes [N m]", "order", "rate"],
-                           mesh_rows), "",
+            markdown_table(["nodes", "s0", "F1", "M", "tensions", "max abs (18) off nodes [N m]", "order", "rate",
+                            "status"], mesh_rows), "",
+            "`status` is what `solve` reports at that resolution: a pose is solved only where |(18)| between "
+            "the nodes is ≤ 1e-6 · F2 t0 N·m.", "",
             "## Elastica → linear as θp → 0", "",
             "Relative difference elastica − linear (θs = 0). Its log–log slope over the five smallest "
             "angles: " + ", ".join(f"{k} {s:.2f}" for k, s in sm["log_slope_small_angles"].items())

@@ -8,7 +8,8 @@ import pytest
 from neckopt import solve_poses
 from neckopt.cli import main
 from neckopt.config import Limits
-from neckopt.design import average_objective, average_problem, design, minmax_objective, quadrature, scan
+from neckopt.design import (average_objective, average_problem, average_value, design, minmax_objective,
+                            quadrature, scan, tensions_at)
 
 from conftest import ROOT
 
@@ -101,3 +102,12 @@ def test_bad_study_file__exits_2(tmp_path, capsys, text, expect):
 def test_unreachable_tension_floor__reported_infeasible(mech):
     res = design(mech.replace(limits=Limits(15.0, None)), "minmax", "sum")
     assert res.status.startswith("failed") and "Infeasible" in res.status
+
+
+def test_average_T_max_across_the_kink__converged_to_1e_6(mech):
+    # At a = b = 0.08 cable 1 overtakes cable 4 inside the reduced domain: max(T1, T4) has a kink,
+    # the rule converges algebraically, and 16 x 16 must still be within 1e-6 of a fine rule.
+    value = {n: average_value(mech, "max", "linear", [0.08], [0.08], (n, n))[0] for n in (16, 64)}
+    assert value[16] == pytest.approx(value[64], rel=1e-6)
+    T = tensions_at(mech, "linear", *quadrature(mech, 16, 16)[:2], [0.08], [0.08])[0]
+    assert (T[:, 0] > T[:, 3] + 1e-3).any()          # the kink is really there

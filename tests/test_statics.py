@@ -132,10 +132,14 @@ def test_bad_pose__raises_input_error(mech):
         solve(mech, 0.0, 0.1, model="elastica", method="closed-form")
 
 
-def test_far_outside_the_workspace__a_negative_root_is_not_returned(mech):
-    # At 80 deg of bend the closed form's remaining root (and Newton's limit) has s0 < 0: not the
-    # physical branch (SPEC 2), so it is reported, not returned.
+def test_far_outside_the_workspace__no_garbage_is_returned(mech):
+    # At 80 deg of bend the closed form's remaining root has s0 < 0: not the physical branch
+    # (SPEC 2). The elastica's collocation at the default degree does not resolve (18) there
+    # (|(18)| between nodes ~0.4 N m): reported, not returned. A finer mesh resolves 70 deg.
     lin = solve(mech, 0.0, math.radians(80))
     assert lin.status == "no_equilibrium" and math.isnan(lin.s0)
-    ela = solve(mech, 0.0, math.radians(80), model="elastica", method="newton")
-    assert ela.status == "failed" and math.isnan(ela.tensions[0])
+    for method in ("newton", "ipopt"):
+        ela = solve(mech, 0.0, math.radians(80), model="elastica", method=method)
+        assert ela.status == "failed" and math.isnan(ela.tensions[0])
+    fine = solve(mech.replace(elastica_nodes=40), 0.0, math.radians(70), model="elastica", method="newton")
+    assert fine.status == "solved" and fine.s0 > 0 and fine.spine_residual <= 1e-6
