@@ -44,7 +44,8 @@ SQP_DEFAULTS = {
 def jit_options(level: str = "-O1") -> dict:
     """Options that make CasADi compile a Function (or an NLP's Functions) with the system gcc."""
     return {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_name": "neckopt_nlp", "jit_options": {"flags": [level], "verbose": False}}
+            "jit_name": "neckopt_nlp",
+            "jit_options": {"flags": [level], "verbose": False, "directory": tempfile.gettempdir() + os.sep}}
 
 
 def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | None = None,
