@@ -1,10 +1,13 @@
-"""Compiled batch kernels: the model's Functions mapped over many poses, jit-compiled with gcc.
+"""Compiled batch kernels: the model's Functions over many poses, compiled with the system gcc.
 
 Why: a grid of 36,000 poses is cheap arithmetic; CasADi's virtual machine and the numpy <-> DM
-conversions would cost more than the arithmetic itself. So the kernels are
+conversions would cost more than the arithmetic itself. So
 
-* mapped with OpenMP over the batch (both cores), jit-compiled to C once per mechanism and size;
-* called through `Function.buffer()` on numpy memory, with no conversion.
+* the pose kernel (tensions, lengths, six-component residual from the in-plane solution) is
+  generated to C by CasADi and called from OpenMP loops written here (PoseLoops), through ctypes
+  on numpy memory;
+* the in-plane solves (closed form, or the elastica's Newton) are a CasADi map over CHUNK bends,
+  jit-compiled (OpenMP for the elastica) and called through `Function.buffer()` (Batch).
 
 The trigonometry of theta_s and theta_p stays out of the inner loop (geometry accepts (cos, sin)
 pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s).
@@ -65,10 +68,10 @@ def quiet():
             os.close(fd)
 
 
-def parallel_map(f: ca.Function, n: int, name: str = "batch", reduce_in=(), reduce_out=()) -> ca.Function:
-    """f mapped over n (OpenMP when compiled), the non-repeated inputs/outputs as CasADi's map."""
+def parallel_map(f: ca.Function, n: int) -> ca.Function:
+    """f mapped over n, with OpenMP when compiled."""
     with quiet():
-        return f.map(name, _parallel(), n, list(reduce_in), list(reduce_out))
+        return f.map(n, _parallel())
 
 
 def compile_function(name: str, f: ca.Function) -> ca.Function:
@@ -281,7 +284,7 @@ def _inplane_batch(mech: Mechanism, spine: str) -> Batch:
     """_inplane_outputs over CHUNK keys (6 x CHUNK in, 7 x CHUNK out), in parallel."""
     # The closed form takes microseconds: a thread team would cost more than it saves.
     f = _inplane_outputs(mech, spine).map(CHUNK, "serial") if spine == "linear" else \
-        parallel_map(_inplane_outputs(mech, spine), CHUNK, "inplane")
+        parallel_map(_inplane_outputs(mech, spine), CHUNK)
     return Batch(compile_function(f"inplane_{spine}_{CHUNK}", f))
 
 
