@@ -151,8 +151,8 @@ def _limit_violation(mech, T: np.ndarray, tol=1e-9) -> np.ndarray:
     return np.where(v > tol, v, 0.0)
 
 
-def _nlp(name: str, nlp: dict, kind: str = "ipopt") -> ca.Function:
-    return nlp_solver(name, nlp, kind, _OPTS)
+def _nlp(name: str, nlp: dict, kind: str = "ipopt", jit: bool = True) -> ca.Function:
+    return nlp_solver(name, nlp, kind, _OPTS, jit)
 
 
 @dataclass(frozen=True)
@@ -309,8 +309,10 @@ def _worst_pose_problem(mech, model):
     x = ca.vertcat(z, blk.variables)
     # Two variables on the linear spine: the SQP's case. With the elastica's collocation block
     # (equality constrained) qpOASES' SQP is not reliable; IPOPT is.
+    # Compiling the elastica's version takes ~20 s (its Hessian); it is solved a few hundred times
+    # at most, ~10 ms each in the VM.
     solver = _nlp(f"worst_pose_{model}", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations},
-                  "sqp" if model == "linear" else "ipopt")
+                  "sqp" if model == "linear" else "ipopt", jit=model == "linear")
     return solver, blk, ca.Function("worst_pose_T", [x, p], [blk.T])
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .config import Mechanism
+from .config import Limits, Mechanism, Payload
 from . import formulation
 from .problem import nlp_solver, solver_iterations, solver_status
 from .result import Solutions
@@ -167,25 +167,41 @@ def _payload_nlp(mech, spine, ts, tp, t0, sense, start):
     """
     n = len(ts)
     K = 4 * n
-    x = ca.MX.sym("x", 2, K)
+    solver, blk = _payload_problem(_geometry_only(mech), spine, K, float(t0))
     rep = np.repeat(np.arange(n), 4)
-    blk = formulation.tensions(mech, spine, ca.DM(ts[rep]).T, ca.DM(tp[rep]).T, x[0, :], x[1, :],
-                               mech.base_radius, mech.platform_radius, t0=t0)
-    w = np.zeros((4, K))
-    w[np.tile(np.arange(4), n), np.arange(K)] = sense
-    obj = ca.dot(ca.DM(w), blk.T)
-    solver = nlp_solver("payload_extremes", {"x": ca.vertcat(ca.vec(x), blk.variables), "f": obj,
-                                             "g": blk.equations}, "ipopt", _QUIET_IPOPT, jit=False)
     (m0, m1), (h0, h1) = mech.payload.mass, mech.payload.com_height
     n_extra = blk.variables.numel()
     xy = start.reshape(K, 2)
     zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[rep], xy[:, 0], xy[:, 1], mech.base_radius,
                                                         mech.platform_radius, t0))).ravel()
-    sol = solver(x0=np.concatenate([xy.ravel(), zeta0]),
+    sol = solver(x0=np.concatenate([xy.ravel(), zeta0]), p=np.concatenate([ts[rep], tp[rep], [sense]]),
                  lbx=np.concatenate([np.tile([m0, h0], K), np.full(n_extra, -np.inf)]),
                  ubx=np.concatenate([np.tile([m1, h1], K), np.full(n_extra, np.inf)]), lbg=0, ubg=0)
     xs = np.array(sol["x"]).ravel()[:2 * K].reshape(K, 2)
     return xs.reshape(n, 4, 2), solver_status(solver), solver_iterations(solver)
+
+
+def _geometry_only(mech: Mechanism) -> Mechanism:
+    """The config without what the payload NLP takes at call time (payload box, limits, name)."""
+    return mech.replace(name="", source="", limits=Limits(0.0, None), payload=Payload((0.0, 0.0), (0.0, 0.0)))
+
+
+@functools.lru_cache(maxsize=8)
+def _payload_problem(mech: Mechanism, spine: str, K: int, t0: float):
+    """The payload-extremes NLP for K (pose, cable) pairs, built and compiled once per size:
+    p = (theta_s[K], theta_p[K], sense); pair k optimises cable k mod 4."""
+    x = ca.MX.sym("x", 2, K)
+    p = ca.MX.sym("p", 2 * K + 1)
+    blk = formulation.tensions(mech, spine, p[:K].T, p[K:2 * K].T, x[0, :], x[1, :],
+                               mech.base_radius, mech.platform_radius, t0=t0)
+    pick = np.zeros((4, K))
+    pick[np.arange(K) % 4, np.arange(K)] = 1.0
+    obj = p[2 * K] * ca.dot(ca.DM(pick), blk.T)
+    # Compiled for the linear spine (fast evaluation of 10^4 pairs); the elastica's Hessian takes
+    # longer to compile than to evaluate in the VM for the grids it is used on.
+    solver = nlp_solver("payload_extremes", {"x": ca.vertcat(ca.vec(x), blk.variables), "p": p, "f": obj,
+                                             "g": blk.equations}, "ipopt", _QUIET_IPOPT, jit=spine == "linear")
+    return solver, blk
 
 
 @functools.lru_cache(maxsize=16)
@@ -197,7 +213,7 @@ def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float):
     x = ca.vertcat(z, blk.variables)
     solver = nlp_solver("continuous_extreme", {"x": x, "p": w, "f": sense * ca.dot(blk.T, w),
                                                "g": blk.equations}, "sqp" if spine == "linear" else "ipopt",
-                        _QUIET_IPOPT)
+                        _QUIET_IPOPT, jit=spine == "linear")
     return solver, blk
 
 
@@ -288,7 +304,7 @@ def _grid_extreme(values, at, ts, tp, pick, source) -> Extreme:
 
 def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, grid_best, starts=4):
     """Local IPOPT from the `starts` worst grid poses, within one grid cell of each."""
-    solver, blk = _continuous_solver(mech, model, float(t0), sense)
+    solver, blk = _continuous_solver(_geometry_only(mech), model, float(t0), sense)
     n_extra = blk.variables.numel()
     flat = np.where(np.isnan(values), np.inf if sense > 0 else -np.inf, values).ravel()
     order = np.argsort(sense * flat)[:starts]

@@ -141,5 +141,5 @@ def test_far_outside_the_workspace__no_garbage_is_returned(mech):
     for method in ("newton", "ipopt"):
         ela = solve(mech, 0.0, math.radians(80), model="elastica", method=method)
         assert ela.status == "failed" and math.isnan(ela.tensions[0])
-    fine = solve(mech.replace(elastica_nodes=40), 0.0, math.radians(70), model="elastica", method="newton")
+    fine = solve(mech.replace(elastica_nodes=40), 0.0, math.radians(70), model="elastica", method="ipopt")
     assert fine.status == "solved" and fine.s0 > 0 and fine.spine_residual <= 1e-6
