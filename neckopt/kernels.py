@@ -144,6 +144,9 @@ _LOOPS = r"""
 #define N_RES 3
 /* Below this many poses a thread team costs more than it saves. */
 #define PARALLEL_MIN 4096
+/* Each thread's own work memory and argument pointers for the kernel. */
+#define KERNEL_MEMORY casadi_real w[W_SIZE]; casadi_int iw[IW_SIZE + 1]; \
+  const casadi_real* arg[N_ARG + ARG_EXTRA]; casadi_real* res[N_RES + RES_EXTRA];
 
 /* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the five scalars
    (t0, m, h, a, b) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
@@ -152,10 +155,7 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
   long long j;
   #pragma omp parallel for schedule(static) if (ns * np >= PARALLEL_MIN)
   for (j = 0; j < np; ++j) {
-    casadi_real w[W_SIZE];
-    casadi_int iw[IW_SIZE + 1];
-    const casadi_real* arg[N_ARG + ARG_EXTRA];
-    casadi_real* res[N_RES + RES_EXTRA];
+    KERNEL_MEMORY
     long long k, i;
     for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
     for (i = 0; i < 5; ++i) arg[10 + i] = sc + i;
@@ -173,10 +173,7 @@ void neckopt_poses(long long n, const double* in, double* T, double* l, double* 
   long long k;
   #pragma omp parallel for schedule(static) if (n >= PARALLEL_MIN)
   for (k = 0; k < n; ++k) {
-    casadi_real w[W_SIZE];
-    casadi_int iw[IW_SIZE + 1];
-    const casadi_real* arg[N_ARG + ARG_EXTRA];
-    casadi_real* res[N_RES + RES_EXTRA];
+    KERNEL_MEMORY
     long long i;
     for (i = 0; i < N_ARG; ++i) arg[i] = in + N_ARG * k + i;
     res[0] = T + 4 * k; res[1] = l + 4 * k; res[2] = r + k;
