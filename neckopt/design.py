@@ -30,6 +30,7 @@ import numpy as np
 from . import formulation, kernels
 from .config import Mechanism
 from .problem import nlp_solver, solver_iterations, solver_status
+from .statics import CODE, solve_keys
 
 OBJECTIVES = ("average", "minmax")
 MEASURES = ("sum", "max")
@@ -107,8 +108,7 @@ def tensions_at(mech: Mechanism, model: str, ts, tp, a, b) -> np.ndarray:
     m, h = mech.payload.nominal
     keys = np.column_stack([np.tile(tp_u, D), np.full(D * P, mech.t0), np.full(D * P, m), np.full(D * P, h),
                             np.repeat(a, P), np.repeat(b, P)])
-    sol = kernels.inplane(mech, model, keys)
-    sol[_unsolved(model, sol), :5] = np.nan
+    sol = _inplane(mech, model, keys)
     kidx = (np.arange(D)[:, None] * P + inv.ravel()[None, :]).ravel()
     T, _, _ = kernels.poses(mech, np.tile(ts, D), np.tile(tp, D), mech.t0, m, h, sol[kidx],
                             np.repeat(a, K), np.repeat(b, K))
@@ -120,14 +120,20 @@ def grid_tensions(mech: Mechanism, model: str, ts1, tp1, a: float, b: float) -> 
     m, h = mech.payload.nominal
     n = len(tp1)
     keys = np.column_stack([tp1, np.full(n, mech.t0), np.full(n, m), np.full(n, h), np.full(n, a), np.full(n, b)])
-    sol = kernels.inplane(mech, model, keys)
-    sol[_unsolved(model, sol), :5] = np.nan
+    sol = _inplane(mech, model, keys)
     T, _, _ = kernels.grid(mech, ts1, tp1, sol, mech.t0, m, h, a, b)
     return T.reshape(-1, 4)
 
 
-def _unsolved(model, sol):
-    return (sol[:, 5] < 0) if model == "linear" else ~(sol[:, 5] <= 1e-8)
+#: Equation residual (N) up to which the design's elastica in-plane solves are accepted.
+KEY_TOL = 1e-8
+
+
+def _inplane(mech, model, keys):
+    """statics.solve_keys with NaN where a key is not solved (its tensions become NaN)."""
+    sol, status = solve_keys(mech, model, keys, tol=KEY_TOL)
+    sol[status != CODE["solved"], :5] = np.nan
+    return sol
 
 
 def measure_of(T: np.ndarray, measure: str) -> np.ndarray:

@@ -76,9 +76,9 @@ def parallel_map(f: ca.Function, n: int) -> ca.Function:
 
 def compile_function(name: str, f: ca.Function) -> ca.Function:
     """f as a jit-compiled MX Function (OpenMP maps run in parallel), or f itself without gcc."""
-    args = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     if not jit_enabled():
         return f
+    args = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
             "jit_name": "neckopt_jit",
             "jit_options": {"flags": _FLAGS, "linker_flags": ["-fopenmp"], "verbose": False,

@@ -79,10 +79,10 @@ def solver_status(solver: ca.Function) -> str:
     except RuntimeError as err:      # CasADi's SQP can leave no return status after a QP failure
         return f"failed ({str(err).splitlines()[-1]})"
     ret = st.get("return_status", "")
-    if ret in ("Solve_Succeeded",) or (st.get("success") and ret not in ("Solved_To_Acceptable_Level",)):
-        return "solved"
     if ret == "Solved_To_Acceptable_Level":
         return "acceptable"
+    if ret == "Solve_Succeeded" or st.get("success"):
+        return "solved"
     return f"failed ({ret})"
 
 

@@ -122,18 +122,30 @@ def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
 
 
 def _inplane_keys(mech, model, keys):
-    """Compiled in-plane solve of keys (K x 4: theta_p, t0, m, h): K x 7 and a status per key."""
+    """Compiled in-plane solve of keys (K x 4: theta_p, t0, m, h) at the config's radii."""
     q = np.column_stack([keys, np.full(len(keys), mech.base_radius), np.full(len(keys), mech.platform_radius)])
+    return solve_keys(mech, model, q)
+
+
+def solve_keys(mech, model, q, tol=None):
+    """In-plane solves of q (K x 6: theta_p, t0, m, h, a, b): K x 7 (s0, F1, M, S, delta, equation
+    residual, spine residual) and an int8 status per key.
+
+    The elastica's Newton is accepted where its equation residual is within `tol` (N; default
+    100 RESIDUAL_RTOL (F2 + m g)) and s0 is on the physical branch; elsewhere it is continued in theta_p.
+    """
     sol = kernels.inplane(mech, model, q)
-    status = np.full(len(keys), CODE["solved"], dtype=np.int8)
+    status = np.full(len(q), CODE["solved"], dtype=np.int8)
     if model == "linear":
         status[sol[:, 5] < 0] = CODE["no_equilibrium"]
-    else:
-        tol = RESIDUAL_RTOL * 100 * _load_scale(mech, keys[:, 1], keys[:, 2])
-        lost = ~(sol[:, 5] <= tol) | ((sol[:, 0] < 0) & (keys[:, 0] > 0))
-        for k in np.flatnonzero(lost):
-            sol[k] = _continuation(mech, q[k])
-        status[~(sol[:, 5] <= tol) | ((sol[:, 0] < 0) & (keys[:, 0] > 0))] = CODE["failed"]
+        return sol, status
+    tol = RESIDUAL_RTOL * 100 * _load_scale(mech, q[:, 1], q[:, 2]) if tol is None else tol
+
+    def lost():
+        return ~(sol[:, 5] <= tol) | ((sol[:, 0] < 0) & (q[:, 0] > 0))
+    for k in np.flatnonzero(lost()):
+        sol[k] = _continuation(mech, q[k])
+    status[lost()] = CODE["failed"]
     return sol, status
 
 
