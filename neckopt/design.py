@@ -13,8 +13,13 @@ theta_p) cable 1 overtakes cable 4, so T_max has a kink inside the domain.
   integrands; algebraic across T_max's kink), exact derivatives; T_max's average in epigraph form
   (a level per node); SQP (2 variables, T_sum) or IPOPT over (a, b) [with the elastica blocks].
 * minmax: epigraph min z s.t. measure(pose_k) <= z over an active set, grown by the exchange
-  method (fine grid + continuous local search for the worst pose) until the continuous maximum
-  is within 1e-6 relative of z.
+  method (fine grid + continuous local search for the worst pose) until the local search's
+  maximum is within 1e-6 relative of z. On the linear spine the maximum at the optimum is then
+  proven by interval branch and bound (certify.py); otherwise it is confirmed by local search only.
+
+Everything above is the paper's layout under its planar distribution (SPEC 2). Any other layout,
+distribution or the rod takes the general path (SPEC 5, design_general): the general model's
+per-pose systems embedded in the same two NLPs, over one period of the layout in theta_s.
 """
 from __future__ import annotations
 
@@ -27,13 +32,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import formulation, kernels
-from .config import Mechanism
+from . import certify, formulation, kernels
+from . import distribution as dist
+from .config import MEASURES, OBJECTIVES, Mechanism
+from .general import build_general
 from .problem import nlp_solver, solver_iterations, solver_status
 from .statics import CODE, solve_keys
-
-OBJECTIVES = ("average", "minmax")
-MEASURES = ("sum", "max")
 PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
 _OPTS = {"ipopt.tol": 1e-10, "ipopt.max_iter": 300, "ipopt.bound_relax_factor": 0.0}
 _SCALE = 0.01          # design variables are a / 1 cm, b / 1 cm: order one
@@ -55,11 +59,21 @@ class DesignResult:
     seconds: float
     starts: tuple = ()            # (start, (a, b), value, status, iterations) of every start
     active_poses: tuple = ()      # minmax: the active (theta_s, theta_p) poses
-    certified_max: float | None = None
+    certified_max: float | None = None   # minmax: the continuous maximum the exchange method found
     exchange_rounds: int = 0
     near_optimal: dict = field(default_factory=dict)
     quadrature: tuple[int, int] = (0, 0)
     scanned: tuple | None = field(default=None, compare=False, repr=False)   # (A, B, G) behind near_optimal
+    max_certificate: dict = field(default_factory=dict)   # minmax: the interval bound of the maximum
+    distribution: str | None = None   # the general model's (SPEC 5); None: the paper's path (SPEC 2)
+    rotation_order: int = 4           # the layout's turns onto itself: theta_s spans 2 pi / this
+
+    @property
+    def max_confirmed_by(self) -> str | None:
+        """What stands behind certified_max: a proof, or the local search alone."""
+        if self.objective != "minmax":
+            return None
+        return "interval branch and bound" if self.max_certificate.get("proved") else "local search"
 
     def to_dict(self) -> dict:
         return {"a": self.a, "b": self.b, "value": self.value, "objective": self.objective,
@@ -70,8 +84,13 @@ class DesignResult:
                             "status": st, "iterations": it} for s, ab, v, st, it, v0 in self.starts],
                 "active_poses": [{"theta_s": p[0], "theta_p": p[1], "theta_s_deg": math.degrees(p[0]),
                                   "theta_p_deg": math.degrees(p[1])} for p in self.active_poses],
-                "certified_max": self.certified_max, "exchange_rounds": self.exchange_rounds,
-                "near_optimal": self.near_optimal, "quadrature": list(self.quadrature)}
+                "certified_max": self.certified_max, "max_confirmed_by": self.max_confirmed_by,
+                "max_certificate": self.max_certificate, "exchange_rounds": self.exchange_rounds,
+                "near_optimal": self.near_optimal, "quadrature": list(self.quadrature),
+                # Keys of the general model only, so the paper's records keep their fields.
+                **({} if self.distribution is None else {
+                    "distribution": self.distribution, "layout_rotation_order": self.rotation_order,
+                    "theta_s_period_deg": 360.0 / self.rotation_order})}
 
 
 def gauss_legendre(n: int, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -314,7 +333,7 @@ def _worst_pose_problem(mech, model):
     blk = formulation.tensions(mech, model, z[0], z[1], m, h, p[0], p[1])
     x = ca.vertcat(z, blk.variables)
     # Two variables on the linear spine: the SQP's case. With the elastica's collocation block
-    # (equality constrained) qpOASES' SQP is not reliable; IPOPT is.
+    # (equality constrained) CasADi's SQP is not reliable; IPOPT is.
     # Compiling the elastica's version takes ~20 s (its Hessian); it is solved a few hundred times
     # at most, ~10 ms each in the VM.
     solver = _nlp(f"worst_pose_{model}", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations},
@@ -412,7 +431,10 @@ def _epigraph_solve(mech, measure, model, kind, active, x0, z0):
     return sol, solver
 
 
-def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds=20) -> DesignResult:
+def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds=20,
+                  prove_max=False) -> DesignResult:
+    """Min-max design by the exchange method; with `prove_max` (design() sets it) the maximum at the
+    optimum is then proven by interval branch and bound (~1 s; the benchmark times the method alone)."""
     t = time.perf_counter()
     axes = _check_axes(mech)
     cts, ctp = _check_grid(mech)
@@ -448,8 +470,29 @@ def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds
         details.append((tuple(active), worst[0], rounds, z0))
     i = min(range(len(runs)), key=lambda k: runs[k][2] if runs[k][3] in ("solved", "acceptable") else np.inf)
     best, (active, cmax, rounds, z0) = runs[i], details[i]
+    seconds = round(time.perf_counter() - t, 3)
+    if not prove_max:
+        cert = {"proved": False, "reason": "not attempted"}
+    elif best[3] not in ("solved", "acceptable"):
+        cert = {"proved": False, "reason": f"the epigraph was not solved ({best[3]})"}
+    else:
+        cert = _max_certificate(mech, measure, model, *best[1], best[2])
     return DesignResult("minmax", measure, model, best[1][0], best[1][1], best[2], best[0], z0, best[3],
-                        best[4], round(time.perf_counter() - t, 3), tuple(runs), active, cmax, rounds)
+                        best[4], seconds, tuple(runs), active, cmax, rounds, max_certificate=cert)
+
+
+def _max_certificate(mech, measure, model, a, b, z) -> dict:
+    """Prove the measure's maximum over the continuous workspace at the design (a, b) is within
+    EXCHANGE_RTOL of the epigraph level z (linear spine; interval branch and bound)."""
+    if model != "linear" or not getattr(mech, "is_paper_layout", True):
+        what = f"the {model}" if model != "linear" else "a layout other than the paper's (SPEC 5)"
+        return {"proved": False, "reason": f"no certificate for {what}: its tensions have no closed form"}
+    proof = certify.certify_measure_max(mech.replace(base_radius=a, platform_radius=b), measure,
+                                        (certify.theta_p_floor(mech.theta_p_max), mech.theta_p_max))
+    within = proof.proved and proof.upper <= z * (1 + EXCHANGE_RTOL)
+    reason = proof.reason or ("" if within else f"proven bound {proof.upper:.10g} N above z (1 + {EXCHANGE_RTOL:g})")
+    return {"proved": bool(within), "upper_bound": proof.upper, "best_point": proof.best_high,
+            "boxes": proof.boxes, "seconds": proof.seconds, "reason": reason}
 
 
 def minmax_objective(mech, measure, model, a, b) -> float:
@@ -481,14 +524,372 @@ def near_optimal_region(A, B, G, value, rtol=1e-4) -> dict:
             "b_range": [float(B[inside].min()), float(B[inside].max())]}
 
 
-def design(mech: Mechanism, objective: str, measure: str, model: str = "linear",
-           starts=PAPER_STARTS, scan_points: int = 11) -> DesignResult:
-    """Optimal (a, b) for an objective ('average'|'minmax') and measure ('sum'|'max')."""
+# --- any layout (SPEC 5): the general model's tensions embedded per pose ---------------------------
+#
+# Every quadrature node or active pose carries its own block w of the general model's unknowns --
+# zeta for three cables (the square system), (zeta, lambda) for the min-norm distribution (its KKT
+# system: grad (sum T^2 / 2 + lambda^T g) = 0, g = 0) -- and that system is an equality
+# constraint of the NLP, so the NLP's tensions are exactly the unique or the min-norm ones while
+# IPOPT moves (a, b). The radii a, b scale the layout's unit anchors, so with per-cable radius
+# lists a design scales both lists (a and b are their means).
+
+#: Nodes (theta_s per period, theta_p) of the general average per measure: T_sum is smooth (8 x 8
+#: is converged to ~1e-10), T_max has kinks where the largest tension changes cable, so the
+#: trapezoid rule converges as h^2 there (32 nodes: ~1e-4 relative, tests/test_design_general.py).
+GENERAL_NODES = {"sum": (8, 8), "max": (32, 8)}
+#: The check grid of the general min-max (theta_s per period, theta_p).
+GENERAL_CHECK = (36, 10)
+
+
+def rotation_order(mech: Mechanism) -> int:
+    """The largest k such that turning every cable by 2 pi / k maps the layout onto itself.
+
+    T_sum and T_max are symmetric in the cables and the spring is isotropic, so both measures
+    have the period 2 pi / k in theta_s.
+    """
+    n = mech.n_cables
+    cab = np.column_stack([np.exp(1j * np.array(mech.cable_angles)), np.exp(1j * np.array(mech.platform_angles))])
+    radii = np.column_stack([mech.base_radii_all, mech.platform_radii_all])
+    for k in range(n, 1, -1):
+        if n % k:
+            continue
+        turned = cab * np.exp(2j * math.pi / k)
+        same = (np.abs(turned[:, None, :] - cab[None, :, :]).max(axis=2) < 1e-9) & \
+               (np.abs(radii[:, None, :] - radii[None, :, :]).max(axis=2) <= 1e-12 * radii.max())
+        if same.any(axis=1).all():
+            return k
+    return 1
+
+
+def general_nodes(mech: Mechanism, ns: int, np_: int):
+    """Nodes (theta_s, theta_p, w) of the general average, theta_s fastest.
+
+    theta_s: the periodic trapezoid rule on one period 2 pi / k of the layout (spectral for a
+    smooth periodic integrand; Gauss-Legendre would be no better there and would put two nodes
+    where the ends of the period meet); theta_p: Gauss-Legendre on [0, theta_p_max].
+    """
+    s = 2 * math.pi / rotation_order(mech) * np.arange(ns) / ns
+    p, wp = gauss_legendre(np_, 0.0, mech.theta_p_max)
+    P, S = np.meshgrid(p, s, indexing="ij")
+    return S.ravel(), P.ravel(), np.outer(wp, np.full(ns, 1.0 / ns)).ravel()
+
+
+def general_check_grid(mech: Mechanism, ns: int = GENERAL_CHECK[0], np_: int = GENERAL_CHECK[1]):
+    """The min-max check grid over one period in theta_s and (0, theta_p_max], theta_s fastest."""
+    s = 2 * math.pi / rotation_order(mech) * np.arange(ns) / ns
+    p = mech.theta_p_max * np.arange(1, np_ + 1) / np_
+    P, S = np.meshgrid(p, s, indexing="ij")
+    return S.ravel(), P.ravel()
+
+
+def general_kind(mech: Mechanism, model: str, distribution: str | None) -> tuple[str, str]:
+    """(distribution, system kind) of a general design, or InputError saying why there is none."""
     from .config import InputError
+    chosen = dist.check_distribution(mech, distribution, model)
+    kind = "square" if mech.n_cables == 3 else "kkt"
+    if kind == "kkt" and chosen != "min-norm":
+        raise InputError(f"design of {mech.name} with distribution {chosen!r} and model {model!r}: "
+                         "a redundant layout is designed under min-norm only (its tensions are a KKT system)")
+    return chosen, kind
+
+
+def _pose_q(mech, ts, tp, a, b):
+    m, h = mech.payload.nominal
+    n = len(ts)
+    return np.column_stack([ts, tp, np.full(n, mech.t0), np.full(n, m), np.full(n, h),
+                            np.broadcast_to(a, n), np.broadcast_to(b, n)])
+
+
+def general_tensions(mech: Mechanism, model: str, kind: str, ts, tp, a, b):
+    """T (D x K x N) at K poses for D designs by Newton (distribution.newton_rows), NaN where
+    unsolved, and the solved blocks w (D*K x nw) that start the NLPs."""
+    ts, tp = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (ts, tp))
+    a, b = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (a, b))
+    D, K = len(a), len(ts)
+    q = _pose_q(mech, np.tile(ts, D), np.tile(tp, D), np.repeat(a, K), np.repeat(b, K))
+    rows, ok = dist.newton_rows(mech, model, kind, q)
+    T = rows.field("T").copy()
+    T[~ok] = np.nan
+    zeta = rows.zeta
+    if kind == "kkt":
+        zeta = np.hstack([zeta, np.array(_multipliers(mech, model).map(len(q))(zeta.T, q.T)).T])
+    return T.reshape(D, K, -1), zeta
+
+
+@functools.lru_cache(maxsize=16)
+def _multipliers(mech, model):
+    gm = build_general(mech, model)
+    z, q = gm.sym("z", gm.nz), gm.sym("q", 7)
+    return ca.Function("design_multipliers", [z, q], [dist.multipliers(gm, z, q)])
+
+
+@dataclass(frozen=True)
+class GeneralProblem:
+    """A built general_problem and the layout of its variables x = (a, b [/ _SCALE], levels, blocks)."""
+    solver: object
+    nw: int               # unknowns per pose block
+    n: int                # cables
+    n_levels: int         # epigraph levels after (a, b): K (average T_max), 1 (min-max), or 0
+    epi_per_slot: int     # epigraph rows per pose block
+    K: int
+    box: np.ndarray       # bounds of one block (scaled; the multipliers are free)
+    fg: ca.Function       # (x, p) -> (f, g) of the NLP
+
+
+@functools.lru_cache(maxsize=16)
+def general_problem(mech: Mechanism, model: str, kind: str, objective: str, measure: str, K: int):
+    """The design NLP over (a, b) with K pose blocks; p = (theta_s[K], theta_p[K], w[K], on[K]).
+
+    objective 'average': f = sum_k w_k measure_k (T_max in epigraph form, a level per node);
+    'minmax': f = z with measure_k <= z. The tension limits hold at every slot; a slot with
+    on_k = 0 (min-max's unused ones) has its epigraph and limit rows switched off by its bounds.
+    """
+    F, gm = dist.newton_system(mech, model, kind)
+    # MX around the per-pose system's map: one block and a loop, built in a fraction of the time
+    # that K inlined SX copies (and their Hessian) take, which a single design does not win back.
+    Sym = ca.MX
+    nw = gm.nz + (gm.ng if kind == "kkt" else 0)
+    ab = Sym.sym("ab", 2)
+    n_levels = {"average": K if measure == "max" else 0, "minmax": 1}[objective]
+    u = Sym.sym("u", n_levels)
+    W = Sym.sym("W", nw, K)
+    p = Sym.sym("p", 4 * K)
+    ts, tp, wk = p[:K].T, p[K:2 * K].T, p[2 * K:3 * K]
+    m, h = mech.payload.nominal
+    ones = ca.DM.ones(1, K)
+    Q = ca.vertcat(ts, tp, mech.t0 * ones, m * ones, h * ones, ab[0] * _SCALE * ones, ab[1] * _SCALE * ones)
+    eqs = ca.vec(F.map(K)(W, Q))
+    T = W[gm.t_slice, :] * gm.tension_scale()          # N x K, newtons
+    if objective == "average":
+        if measure == "sum":
+            f, epi = ca.dot(wk, ca.sum1(T).T), Sym(0, 1)
+        else:
+            f, epi = ca.dot(wk, u), ca.vec(ca.repmat(u.T, gm.n, 1) - T)
+    else:
+        f = u[0]
+        epi = ca.vec(u[0] - ca.sum1(T)) if measure == "sum" else ca.vec(u[0] - T)
+    x = ca.vertcat(ab, u, ca.vec(W))
+    g = ca.vertcat(eqs, epi, ca.vec(T))
+    name = f"design_general_{mech.n_cables}_{model}_{kind}_{objective}_{measure}_{K}"
+    # In the VM: compiling the Hessian of the embedded blocks (the KKT system's third derivatives
+    # for min-norm) takes 5-30 s, a whole design in the VM 1-4 s.
+    solver = _nlp(name, {"x": x, "p": p, "f": f, "g": g}, "ipopt", jit=False)
+    box = np.full(nw, np.inf)
+    box[:gm.nz] = dist.BOX["other"]
+    box[:3] = dist.BOX["offset"], dist.BOX["offset"], dist.BOX["twist"]
+    return GeneralProblem(solver, nw, gm.n, n_levels, epi.numel() // K, K, box,
+                          ca.Function(f"{name}_fg", [x, p], [f, g]))
+
+
+def _general_solve(mech, prob: GeneralProblem, ts, tp, wk, on, x0):
+    """One IPOPT solve of a general_problem; returns (x, f, status, iterations)."""
+    K = prob.K
+    upper = np.inf if mech.limits.tension_max is None else mech.limits.tension_max
+    on_rows = np.repeat(on > 0, prob.n)
+    epi_on = np.repeat(on > 0, prob.epi_per_slot)
+    lbg = np.concatenate([np.zeros(K * prob.nw), np.where(epi_on, 0.0, -np.inf),
+                          np.where(on_rows, mech.limits.tension_min, -np.inf)])
+    ubg = np.concatenate([np.zeros(K * prob.nw), np.full(len(epi_on), np.inf), np.where(on_rows, upper, np.inf)])
+    lbx, ubx = _bounds(mech)
+    free = np.full(prob.n_levels, np.inf)
+    box = np.tile(prob.box, K)
+    sol = prob.solver(x0=x0, p=np.concatenate([ts, tp, wk, on]), lbx=np.concatenate([lbx, -free, -box]),
+                      ubx=np.concatenate([ubx, free, box]), lbg=lbg, ubg=ubg)
+    return np.array(sol["x"]).ravel(), float(sol["f"]), solver_status(prob.solver), solver_iterations(prob.solver)
+
+
+def _general_x0(prob, ab, levels, w):
+    return np.concatenate([np.asarray(ab) / _SCALE, levels, np.clip(w, -prob.box, prob.box).ravel()])
+
+
+def general_average_value(mech, measure, model, kind, a, b, nodes=None) -> np.ndarray:
+    """g_ave at designs (a[d], b[d]) by Newton at the quadrature nodes (default GENERAL_NODES[measure];
+    NaN where a node is unsolved)."""
+    ts, tp, w = general_nodes(mech, *(GENERAL_NODES[measure] if nodes is None else nodes))
+    T, _ = general_tensions(mech, model, kind, ts, tp, a, b)
+    return measure_of(T, measure) @ w
+
+
+def general_design_average(mech, measure, model, kind, starts, nodes=None) -> list:
+    """Runs (start, (a, b), value, status, iterations, start value) of the general average."""
+    nodes = GENERAL_NODES[measure] if nodes is None else nodes
+    ts, tp, w = general_nodes(mech, *nodes)
+    K = len(ts)
+    prob = general_problem(mech, model, kind, "average", measure, K)
+    runs = []
+    for start in starts:
+        T, W = general_tensions(mech, model, kind, ts, tp, [start[0]], [start[1]])
+        v0 = float(measure_of(T[0], measure) @ w)
+        if not np.isfinite(v0):
+            runs.append((tuple(start), tuple(start), v0, "failed (a node is unsolved at the start)", 0, v0))
+            continue
+        levels = T[0].max(axis=1) if prob.n_levels else np.zeros(0)
+        x, value, status, iters = _general_solve(mech, prob, ts, tp, w, np.ones(K),
+                                                 _general_x0(prob, start, levels, W))
+        ab = (float(x[0] * _SCALE), float(x[1] * _SCALE))
+        status = _newton_agrees(mech, measure, model, kind, ab, value, status, nodes)
+        runs.append((tuple(start), ab, value, status, iters, v0))
+    return runs
+
+
+def _newton_agrees(mech, measure, model, kind, ab, value, status, nodes) -> str:
+    """The NLP's status, or a failure where Newton's tensions at its design disagree with its value
+    (the embedded blocks must be the unique or min-norm tensions, not another root)."""
+    if status not in ("solved", "acceptable"):
+        return status
+    check = float(general_average_value(mech, measure, model, kind, [ab[0]], [ab[1]], nodes)[0])
+    if not abs(check - value) <= 1e-7 * abs(value):
+        return f"failed (Newton's value {check:.10g} N at the NLP's design differs from its {value:.10g} N)"
+    return status
+
+
+@functools.lru_cache(maxsize=16)
+def _general_worst_pose(mech, model, kind):
+    """max c . T over one pose (theta_s, theta_p) and its block at fixed (a, b): p = (a, b, c[N])."""
+    F, gm = dist.newton_system(mech, model, kind)
+    Sym = ca.SX if model == "linear" else ca.MX
+    nw = gm.nz + (gm.ng if kind == "kkt" else 0)
+    x = Sym.sym("x", 2 + nw)
+    p = Sym.sym("p", 2 + gm.n)
+    m, h = mech.payload.nominal
+    q = ca.vertcat(x[0], x[1], mech.t0, m, h, p[0], p[1])
+    T = x[2 + gm.t_slice.start:2 + gm.t_slice.stop] * gm.tension_scale()
+    return nlp_solver(f"design_worst_{mech.n_cables}_{model}_{kind}", {"x": x, "p": p, "f": -ca.dot(T, p[2:]),
+                      "g": F(x[2:], q)}, "ipopt", _OPTS, jit=False), nw
+
+
+def _general_worst(mech, measure, model, kind, a, b, cts, ctp, T, W, cell, starts=2):
+    """The largest measure near the `starts` worst check poses: a local IPOPT search within a
+    check cell, its value re-solved by Newton at the found pose. Returns (value, theta_s, theta_p)."""
+    solver, nw = _general_worst_pose(mech, model, kind)
+    values = measure_of(T, measure)
+    k0 = int(np.nanargmax(values))
+    best = (float(values[k0]), float(cts[k0]), float(ctp[k0]))
+    dts, dtp = cell
+    for k in np.argsort(-np.where(np.isnan(values), -np.inf, values))[:starts]:
+        c = np.ones(T.shape[1]) if measure == "sum" else np.eye(T.shape[1])[int(np.nanargmax(T[k]))]
+        sol = solver(x0=np.r_[cts[k], ctp[k], W[k]], p=np.r_[a, b, c],
+                     lbx=np.r_[cts[k] - dts, max(ctp[k] - dtp, 1e-6), np.full(nw, -np.inf)],
+                     ubx=np.r_[cts[k] + dts, min(ctp[k] + dtp, mech.theta_p_max), np.full(nw, np.inf)],
+                     lbg=0, ubg=0)
+        if solver_status(solver) not in ("solved", "acceptable"):
+            continue
+        x = np.array(sol["x"]).ravel()
+        Tn, _ = general_tensions(mech, model, kind, [x[0]], [x[1]], [a], [b])
+        v = float(measure_of(Tn[0, 0], measure))
+        if v > best[0]:
+            best = (v, float(x[0]), float(x[1]))
+    return best
+
+
+def general_minmax_value(mech, measure, model, kind, a, b) -> float:
+    """g_max(a, b): the check grid refined by the local search."""
+    cts, ctp = general_check_grid(mech)
+    T, W = general_tensions(mech, model, kind, cts, ctp, [a], [b])
+    return _general_worst(mech, measure, model, kind, a, b, cts, ctp, T[0], W, _cell(mech))[0]
+
+
+def _cell(mech):
+    ns, np_ = GENERAL_CHECK
+    return 2 * math.pi / rotation_order(mech) / ns, mech.theta_p_max / np_
+
+
+def general_design_minmax(mech, measure, model, kind, starts, max_rounds=20):
+    """Runs and details (active poses, local-search maximum, rounds) of the general min-max."""
+    cts, ctp = general_check_grid(mech)
+    period = 2 * math.pi / rotation_order(mech)
+    prob = general_problem(mech, model, kind, "minmax", measure, CAPACITY)
+    runs, details = [], []
+    for start in starts:
+        active = [(0.0, mech.theta_p_max), (period / 2, mech.theta_p_max)]
+        T, W = general_tensions(mech, model, kind, cts, ctp, [start[0]], [start[1]])
+        z0 = float(np.nanmax(measure_of(T[0], measure)))
+        ab, z, worst, rounds, status, iters = tuple(start), z0, (np.nan, 0.0, 0.0), 0, "failed", 0
+        for rounds in range(1, max_rounds + 1):
+            if len(active) > CAPACITY:
+                status = f"failed (more than {CAPACITY} active poses)"
+                break
+            slots = active + [active[0]] * (CAPACITY - len(active))
+            ats, atp = (np.array(v) for v in zip(*slots))
+            Ta, Wa = general_tensions(mech, model, kind, ats, atp, [ab[0]], [ab[1]])
+            if not np.isfinite(Ta).all():
+                status = "failed (an active pose is unsolved)"
+                break
+            on = (np.arange(CAPACITY) < len(active)).astype(float)
+            level = max(z, float(np.max(measure_of(Ta[0], measure))))
+            x, z, status, it = _general_solve(mech, prob, ats, atp, np.zeros(CAPACITY), on,
+                                              _general_x0(prob, ab, [level], Wa))
+            iters += it
+            if status not in ("solved", "acceptable"):
+                break
+            ab = (float(x[0] * _SCALE), float(x[1] * _SCALE))
+            T, W = general_tensions(mech, model, kind, cts, ctp, [ab[0]], [ab[1]])
+            vals, violation = measure_of(T[0], measure), _limit_violation(mech, T[0])
+            worst = _general_worst(mech, measure, model, kind, *ab, cts, ctp, T[0], W, _cell(mech))
+            if worst[0] <= z * (1 + EXCHANGE_RTOL) and not violation.any():
+                break
+            new = [(float(cts[k]), float(ctp[k])) for k in np.argsort(-vals)[:2]] + [(worst[1] % period, worst[2])]
+            new += [(float(cts[k]), float(ctp[k])) for k in np.argsort(-violation)[:2] if violation[k] > 0]
+            active += [p for p in dict.fromkeys(new) if p not in active]
+        else:
+            status = f"failed (the exchange did not settle in {max_rounds} rounds)"
+        runs.append((tuple(start), ab, z, status, iters, z0))
+        details.append((tuple(active), worst[0], rounds))
+    return runs, details
+
+
+def general_scan(mech, objective, measure, model, kind, n):
+    """g(a, b) on an n x n grid of the design box (A, B, G) for the general model."""
+    A, B = np.meshgrid(np.linspace(*mech.base_radius_bounds, n), np.linspace(*mech.platform_radius_bounds, n),
+                       indexing="ij")
+    if objective == "average":
+        G = general_average_value(mech, measure, model, kind, A.ravel(), B.ravel())
+    else:
+        G = np.array([general_minmax_value(mech, measure, model, kind, a, b) for a, b in zip(A.ravel(), B.ravel())])
+    return A, B, G.reshape(A.shape)
+
+
+def design_general(mech, objective, measure, model, distribution, starts, scan_points) -> DesignResult:
+    """design() for any layout (SPEC 5); see the section comment above."""
+    t = time.perf_counter()
+    chosen, kind = general_kind(mech, model, distribution)
+    A, B, G = general_scan(mech, objective, measure, model, kind, scan_points)
+    k = np.unravel_index(np.nanargmin(np.where(np.isnan(G), np.inf, G)), G.shape)
+    all_starts = tuple(starts) + ((float(A[k]), float(B[k])),)
+    if objective == "average":
+        runs = general_design_average(mech, measure, model, kind, all_starts)
+        details = [((), None, 0)] * len(runs)
+    else:
+        runs, details = general_design_minmax(mech, measure, model, kind, all_starts)
+    good = [i for i, r in enumerate(runs) if r[3] in ("solved", "acceptable")]
+    i = min(good, key=lambda j: runs[j][2]) if good else 0
+    best, (active, cmax, rounds) = runs[i], details[i]
+    cert = {} if objective == "average" else {
+        "proved": False, "reason": "no certificate for the general model (SPEC 5): its tensions have no closed form"}
+    return DesignResult(objective, measure, model, best[1][0], best[1][1], best[2], best[0], best[5], best[3],
+                        best[4], round(time.perf_counter() - t, 3), tuple(runs), active, cmax, rounds,
+                        near_optimal_region(A, B, G, best[2]) if good else {},
+                        GENERAL_NODES[measure] if objective == "average" else GENERAL_CHECK, (A, B, G), cert,
+                        distribution=chosen, rotation_order=rotation_order(mech))
+
+
+def design(mech: Mechanism, objective: str, measure: str, model: str = "linear",
+           distribution: str | None = None, starts=PAPER_STARTS, scan_points: int = 11) -> DesignResult:
+    """Optimal (a, b) for an objective ('average'|'minmax') and measure ('sum'|'max').
+
+    The paper's layout under its planar distribution takes the paper's path (SPEC 2, the
+    module docstring); any other layout, distribution or the rod the general one (SPEC 5,
+    design_general), where with per-cable radius lists a and b scale both lists (their means).
+    """
+    from .config import InputError
+    from .statics import uses_general
     if objective not in OBJECTIVES:
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
+    if uses_general(mech, model, distribution):
+        return design_general(mech, objective, measure, model, distribution, starts,
+                              scan_points if objective == "average" else 6)
     # Some objectives are flat along long valleys: add the best point of a coarse scan as a start.
     A, B, G = scan(mech, objective, measure, model, scan_points if objective == "average" else 6)
     k = np.unravel_index(np.argmin(G), G.shape)
@@ -496,7 +897,7 @@ def design(mech: Mechanism, objective: str, measure: str, model: str = "linear",
     if objective == "average":
         res = design_average(mech, measure, model, all_starts)
     else:
-        res = design_minmax(mech, measure, model, all_starts)
+        res = design_minmax(mech, measure, model, all_starts, prove_max=True)
     if objective == "average":
         A, B, G = scan(mech, objective, measure, model, 41)
     region = near_optimal_region(A, B, G, res.value)
@@ -512,6 +913,9 @@ def surface(res: DesignResult, mech: Mechanism, n: int | None = None):
     n = SURFACE_POINTS[res.objective] if n is None else n
     if res.scanned is not None and res.scanned[0].shape == (n, n):
         return res.scanned
+    if res.distribution is not None:
+        return general_scan(mech, res.objective, res.measure, res.model,
+                            general_kind(mech, res.model, res.distribution)[1], n)
     return scan(mech, res.objective, res.measure, res.model, n)
 
 
@@ -543,8 +947,9 @@ Why our numbers differ from the paper's (SPEC 3, checked independently):
   the surface figure): a local method stops at either end depending on its start, which is why
   neckopt adds the best point of a coarse scan of the box to the starts.
 * **Quadrature and the max.** We integrate exactly-reduced (90-degree and mirror symmetry) smooth
-  integrands by Gauss-Legendre (converged to ~1e-15) and certify min-max values by a continuous
-  search, where the paper used adaptive Simpson and a discrete grid.
+  integrands by Gauss-Legendre (converged to ~1e-15) and confirm min-max values by a continuous
+  local search (and, on the linear spine, prove them by interval branch and bound), where the
+  paper used adaptive Simpson and a discrete grid.
 * **g.** We use g = 9.81 m/s^2; the paper does not state it.
 """
 
@@ -552,21 +957,32 @@ Why our numbers differ from the paper's (SPEC 3, checked independently):
 def design_files(res: DesignResult, mech: Mechanism, surface=None) -> dict:
     """summary.json, report.md and (with a scanned surface) surface.png of a design result."""
     from . import figures
-    from .report import markdown_table, to_json
-    files = {"summary.json": to_json(res.to_dict())}
+    from .report import design_record, markdown_table, to_json
+    files = {"summary.json": to_json(design_record(res))}
     name = f"{'min-average' if res.objective == 'average' else 'min-max'} T_{res.measure}"
     rows = [[f"({s[0]:g}, {s[1]:g})", f"{v0:.6f}", f"({ab[0]:.5f}, {ab[1]:.5f})", f"{v:.6f}", st, it]
             for s, ab, v, st, it, v0 in res.starts]
-    text = [f"# Design: {name} ({res.model} model), {mech.name}", "",
+    how = "" if res.distribution is None else f", {res.distribution} distribution"
+    text = [f"# Design: {name} ({res.model} model{how}), {mech.name}", "",
             f"Optimum **a\\* = {res.a:.6f} m, b\\* = {res.b:.6f} m**, value **{res.value:.6f} N** "
             f"(status {res.status}, {res.iterations} IPOPT iterations, {res.seconds:.2f} s).", ""]
     if res.objective == "minmax":
-        text += [f"Certified maximum over the continuous workspace: {res.certified_max:.8f} N after "
-                 f"{res.exchange_rounds} exchange round(s); active poses (θs, θp) in degrees: "
+        cert = res.max_certificate
+        proof = (f" Proven by interval branch and bound: the maximum over the continuous workspace is at most "
+                 f"{cert['upper_bound']:.8f} N ({cert['boxes']} boxes)." if cert.get("proved") else
+                 f" No proof of it ({cert.get('reason', '')}).")
+        text += [f"Maximum over the continuous workspace, confirmed by local search: {res.certified_max:.8f} N after "
+                 f"{res.exchange_rounds} exchange round(s).{proof} Active poses (θs, θp) in degrees: "
                  + ", ".join(f"({math.degrees(p[0]):.2f}, {math.degrees(p[1]):.2f})" for p in res.active_poses), ""]
-    else:
+    elif res.distribution is None:
         text += [f"Quadrature: {res.quadrature[0]} x {res.quadrature[1]} Gauss–Legendre nodes on the "
                  "symmetry-reduced workspace θs ∈ [0, π/4], θp ∈ [0, θp_max].", ""]
+    else:
+        text += [f"Quadrature: {res.quadrature[0]} trapezoid nodes on θs ∈ [0, {360 / res.rotation_order:g}°) "
+                 f"(the layout turns onto itself by that angle) x {res.quadrature[1]} Gauss–Legendre nodes "
+                 "on θp ∈ [0, θp_max].", ""]
+    if res.distribution is not None and (mech.base_radii is not None or mech.platform_radii is not None):
+        text += ["The config's per-cable radii are scaled together: a and b are the means of the lists.", ""]
     reg = res.near_optimal
     if reg.get("points"):
         text += [f"Designs within {100 * reg['rtol']:.2g} % of the optimum on the scanned grid: "
@@ -575,7 +991,7 @@ def design_files(res: DesignResult, mech: Mechanism, surface=None) -> dict:
     text += ["## Starts", "", markdown_table(["start (a, b) [m]", "start value [N]", "final (a, b) [m]",
                                               "stop value [N]", "status", "iterations"], rows), ""]
     paper = [(k[2], v) for k, v in PAPER_TABLES.items() if k[:2] == (res.objective, res.measure)]
-    if paper and res.model == "linear":
+    if paper and res.model == "linear" and res.distribution is None:
         prow = []
         for start, (v0, ab, v, steps) in paper:
             ours = next((r for r in res.starts if np.allclose(r[0], start)), None)
@@ -597,16 +1013,18 @@ def design_files(res: DesignResult, mech: Mechanism, surface=None) -> dict:
     return files
 
 
-def run_design_study(study, mech: Mechanism, quiet: bool = False) -> list:
-    from .config import ConfigError
+def run_design_study(study, mech: Mechanism, quiet: bool = False, failures: list[str] | None = None) -> list:
+    """Run a design study (objective and measure validated by load_study) and write its folder;
+    a design that did not succeed is still written, and a one-line reason goes to `failures`."""
     from .report import write_files
+    from .result import SUCCESS
     objective, measure = study.setting("objective"), study.setting("measure")
-    if objective not in OBJECTIVES or measure not in MEASURES:
-        raise ConfigError(f"{study.source}: settings.objective/measure = {objective!r}/{measure!r}: "
-                          f"expected {'|'.join(OBJECTIVES)} and {'|'.join(MEASURES)}")
-    start = study.setting("start")
-    starts = (tuple(start),) if start is not None else PAPER_STARTS
-    res = design(mech, objective, measure, study.model, starts)
+    start, listed = study.setting("start"), study.setting("starts")
+    starts = tuple(map(tuple, listed)) if listed is not None else (
+        (tuple(start),) if start is not None else PAPER_STARTS)
+    res = design(mech, objective, measure, study.model, study.setting("distribution"), starts=starts)
     n = study.setting("surface_grid")
     write_files(study.output, design_files(res, mech, surface(res, mech, None if n is None else int(n))))
+    if failures is not None and res.status not in SUCCESS:
+        failures.append(f"{study.source}: design {objective}/{measure}: {res.status}")
     return [study.output]

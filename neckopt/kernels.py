@@ -1,13 +1,11 @@
 """Compiled batch kernels: the model's Functions over many poses, compiled with the system gcc.
 
 Why: a grid of 36,000 poses is cheap arithmetic; CasADi's virtual machine and the numpy <-> DM
-conversions would cost more than the arithmetic itself. So
-
-* the pose kernel (tensions, lengths, six-component residual from the in-plane solution) is
-  generated to C by CasADi and called from OpenMP loops written here (PoseLoops), through ctypes
-  on numpy memory;
-* the in-plane solves (closed form, or the elastica's Newton) are a CasADi map over CHUNK bends,
-  jit-compiled (OpenMP for the elastica) and called through `Function.buffer()` (Batch).
+conversions would cost more than the arithmetic itself. So the pose kernel (tensions, lengths,
+six-component residual from the in-plane solution) and the in-plane solve of one key (closed
+form, or the elastica's Newton) are generated to C by CasADi and called from OpenMP loops written
+here, compiled through the disk cache (cache.py) and called through ctypes on numpy memory. Each
+call keeps its work memory on its own stack, so one loaded kernel serves any number of threads.
 
 The trigonometry of theta_s and theta_p stays out of the inner loop (geometry accepts (cos, sin)
 pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s).
@@ -15,102 +13,60 @@ If the C compiler is missing, or NECKOPT_JIT=0, the same Functions run in CasADi
 """
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import dataclasses
 import functools
-import os
-import shutil
-import subprocess
-import sys
-import tempfile
-import warnings
-from pathlib import Path
+import threading
 
 import casadi as ca
 import numpy as np
 
-from . import geometry, spring
+from . import cache, geometry, spring
+from .cache import jit_enabled  # noqa: F401  (re-exported: bench reports it)
 from .config import Limits, Mechanism, Payload
 from .model import INPLANE, _balance, build_elastica, build_model
 
-#: Keys (distinct theta_p, t0, m, h) per call of the in-plane kernel; batches are padded to it.
+#: Keys (distinct theta_p, t0, m, h) per call of the in-plane map in the VM; batches are padded to it.
 CHUNK = 20
-_FLAGS = ["-O3", "-march=native", "-fopenmp"]
+FLAGS = ("-O3", "-march=native", "-fopenmp")
+#: For the large generated functions (the rod's Newton systems: derivatives through its
+#: integration), -O1: gcc's -O3 takes minutes on them for little gain.
+LARGE_FLAGS = ("-O1", "-march=native", "-fopenmp")
+
+_MEMORY = r"""
+#include <stddef.h>
+/* Each thread's own work memory and argument pointers for the kernel. */
+#define KERNEL_MEMORY casadi_real w[W_SIZE]; casadi_int iw[IW_SIZE + 1]; \
+  const casadi_real* arg[N_ARG + ARG_EXTRA]; casadi_real* res[N_RES + RES_EXTRA];
+"""
 
 
-def jit_enabled() -> bool:
-    return os.environ.get("NECKOPT_JIT", "1") != "0"
+def _load(functions: dict, path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(path))
+    for name, argtypes in functions.items():
+        try:
+            getattr(lib, name).argtypes = argtypes
+        except AttributeError as err:       # a library that is not what its name says
+            raise OSError(f"{path}: no {name}") from err
+    return lib
 
 
-def _parallel() -> str:
-    """OpenMP maps in compiled code; CasADi's own (VM) build has no OpenMP."""
-    return "openmp" if jit_enabled() else "serial"
+def _compiled(kind: str, f: ca.Function, loops: str, parallel_min: int, functions: dict,
+              flags: tuple = FLAGS) -> ctypes.CDLL:
+    """f generated to C by CasADi with `loops` calling it (as KERNEL), compiled through the cache.
+
+    The loops run in parallel from `parallel_min` items on: below that a thread team costs more
+    than it saves.
+    """
+    cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+    cg.add(f)
+    defs = (f"#define KERNEL {f.name()}\n#define N_ARG {f.n_in()}\n#define N_RES {f.n_out()}\n"
+            f"#define W_SIZE {max(f.sz_w(), 1)}\n#define IW_SIZE {f.sz_iw()}\n"
+            f"#define ARG_EXTRA {f.sz_arg()}\n#define RES_EXTRA {f.sz_res()}\n#define PARALLEL_MIN {parallel_min}\n")
+    return cache.library(kind, cg.dump() + defs + _MEMORY + loops, flags, functools.partial(_load, functions))
 
 
-@contextlib.contextmanager
-def quiet():
-    """Silence CasADi's C++ stdout/stderr: its build has no OpenMP and says so when an OpenMP map
-    is built, although the compiled code we generate from that map runs in parallel."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        # CasADi writes through Python's sys.stdout where it can, and through the fds otherwise.
-        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
-            os.dup2(null.fileno(), 1)
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in saved:
-            os.close(fd)
-
-
-def parallel_map(f: ca.Function, n: int) -> ca.Function:
-    """f mapped over n, with OpenMP when compiled."""
-    with quiet():
-        return f.map(n, _parallel())
-
-
-def compile_function(name: str, f: ca.Function) -> ca.Function:
-    """f as a jit-compiled MX Function (OpenMP maps run in parallel), or f itself without gcc."""
-    if not jit_enabled():
-        return f
-    args = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
-    opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_name": "neckopt_jit",
-            "jit_options": {"flags": _FLAGS, "linker_flags": ["-fopenmp"], "verbose": False,
-                            "directory": tempfile.gettempdir() + os.sep}}
-    try:
-        return ca.Function(name, args, f.call(args), f.name_in(), f.name_out(), opts)
-    except RuntimeError as err:        # no compiler: stay correct, just slower
-        warnings.warn(f"neckopt: jit compilation of {name} failed ({str(err).splitlines()[-1]}); "
-                      "using CasADi's virtual machine")
-        return f
-
-
-class Batch:
-    """Call a Function on numpy arrays through its buffer (no DM conversion)."""
-
-    def __init__(self, f: ca.Function):
-        self.f = f
-        self.buffer, self.trigger = f.buffer()
-        self.sizes = [f.nnz_out(i) for i in range(f.n_out())]
-
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        keep = [np.ascontiguousarray(a, dtype=float).ravel() for a in args]
-        for i, a in enumerate(keep):
-            if a.size != self.f.nnz_in(i):
-                raise ValueError(f"{self.f.name()}: input {i} has {a.size} values, expected {self.f.nnz_in(i)}")
-            self.buffer.set_arg(i, memoryview(a))
-        out = [np.empty(n) for n in self.sizes]
-        for i, o in enumerate(out):
-            self.buffer.set_res(i, memoryview(o))
-        self.trigger()
-        self._alive = (keep, out)     # the buffer points at these until the next call
-        return out
+_PTR = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 
 def physics(mech: Mechanism) -> Mechanism:
@@ -138,16 +94,7 @@ def _pose_kernel(mech: Mechanism) -> ca.Function:
                        [s.name() for s in syms], ["T", "l", "r"])
 
 
-_LOOPS = r"""
-#include <stddef.h>
-#define N_ARG 15
-#define N_RES 3
-/* Below this many poses a thread team costs more than it saves. */
-#define PARALLEL_MIN 4096
-/* Each thread's own work memory and argument pointers for the kernel. */
-#define KERNEL_MEMORY casadi_real w[W_SIZE]; casadi_int iw[IW_SIZE + 1]; \
-  const casadi_real* arg[N_ARG + ARG_EXTRA]; casadi_real* res[N_RES + RES_EXTRA];
-
+_POSE_LOOPS = r"""
 /* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the five scalars
    (t0, m, h, a, b) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
 void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
@@ -184,28 +131,13 @@ void neckopt_poses(long long n, const double* in, double* T, double* l, double* 
 
 
 class PoseLoops:
-    """The pose kernel generated to C by CasADi, called in OpenMP loops written here, compiled with
-    gcc and called through ctypes on numpy memory: no copies of the per-theta_p inputs (which
-    CasADi's map with non-repeated inputs makes) and no per-pose Python."""
+    """The pose kernel in C loops: no copies of the per-theta_p inputs (which CasADi's map with
+    non-repeated inputs makes) and no per-pose Python."""
 
     def __init__(self, kernel: ca.Function):
-        d = tempfile.mkdtemp(prefix="neckopt_")
-        name = "neckopt_pose"
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(ca.Function(name, kernel.sx_in(), kernel.call(kernel.sx_in())))
-        cg.generate(d + os.sep)
-        src = Path(d) / f"{name}.c"
-        defs = (f"#define KERNEL {name}\n#define W_SIZE {max(kernel.sz_w(), 1)}\n#define IW_SIZE {kernel.sz_iw()}\n"
-                f"#define ARG_EXTRA {kernel.sz_arg()}\n#define RES_EXTRA {kernel.sz_res()}\n")
-        src.write_text(src.read_text() + defs + _LOOPS)
-        lib = Path(d) / f"{name}.so"
-        subprocess.run(["gcc", *_FLAGS, "-shared", "-fPIC", str(src), "-o", str(lib)], check=True,
-                       capture_output=True)
-        self.lib = ctypes.CDLL(str(lib))
-        ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-        self.lib.neckopt_grid.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ptr] * 7
-        self.lib.neckopt_poses.argtypes = [ctypes.c_longlong] + [ptr] * 4
-        shutil.rmtree(d, ignore_errors=True)     # the library stays mapped
+        self.lib = _compiled("pose", kernel, _POSE_LOOPS, 4096, {
+            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 7,
+            "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4})
 
     def grid(self, cs, ss, pp, sc):
         ns, np_ = len(cs), len(pp)
@@ -240,6 +172,76 @@ class VMLoops:
         return np.array(out[0]).reshape(n, 4), np.array(out[1]).reshape(n, 4), np.array(out[2]).ravel()
 
 
+_MAP_LOOP = r"""
+/* One input of n_in values and one output of n_out values per item, over n items. */
+void neckopt_map(long long n, const double* in, double* out, long long n_in, long long n_out) {
+  long long k;
+  #pragma omp parallel for schedule(static) if (n >= PARALLEL_MIN)
+  for (k = 0; k < n; ++k) {
+    KERNEL_MEMORY
+    arg[0] = in + n_in * k; res[0] = out + n_out * k;
+    KERNEL(arg, res, iw, w, 0);
+  }
+}
+"""
+
+
+class MapLoop:
+    """A Function of one vector input and one vector output over the rows of a matrix, in C."""
+
+    def __init__(self, kind: str, f: ca.Function, parallel_min: int, flags: tuple = FLAGS):
+        self.n_in, self.n_out = f.nnz_in(0), f.nnz_out(0)
+        self.lib = _compiled(kind, f, _MAP_LOOP, parallel_min, {
+            "neckopt_map": [ctypes.c_longlong, _PTR, _PTR, ctypes.c_longlong, ctypes.c_longlong]}, flags)
+
+    def __call__(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.ascontiguousarray(rows, dtype=float)
+        out = np.empty((len(rows), self.n_out))
+        self.lib.neckopt_map(len(rows), rows, out, self.n_in, self.n_out)
+        return out
+
+
+class Batch:
+    """Call a Function on numpy arrays through its buffer (no DM conversion). A buffer holds the
+    pointers of the call in progress, so each thread gets its own (and its own CasADi memory)."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self.sizes = [f.nnz_out(i) for i in range(f.n_out())]
+        self._local = threading.local()
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        local = self._local
+        if not hasattr(local, "buffer"):
+            local.buffer, local.trigger = self.f.buffer()
+        keep = [np.ascontiguousarray(a, dtype=float).ravel() for a in args]
+        for i, a in enumerate(keep):
+            if a.size != self.f.nnz_in(i):
+                raise ValueError(f"{self.f.name()}: input {i} has {a.size} values, expected {self.f.nnz_in(i)}")
+            local.buffer.set_arg(i, memoryview(a))
+        out = [np.empty(n) for n in self.sizes]
+        for i, o in enumerate(out):
+            local.buffer.set_res(i, memoryview(o))
+        local.trigger()
+        return out
+
+
+class VMMap:
+    """MapLoop's interface in CasADi's VM: a serial map over CHUNK rows, the last block padded."""
+
+    def __init__(self, f: ca.Function):
+        self.batch = Batch(f.map(CHUNK, "serial"))
+        self.n_out = f.nnz_out(0)
+
+    def __call__(self, rows: np.ndarray) -> np.ndarray:
+        out = np.empty((len(rows), self.n_out))
+        for lo in range(0, len(rows), CHUNK):
+            block = rows[lo:lo + CHUNK]
+            padded = np.vstack([block, np.repeat(block[-1:], CHUNK - len(block), axis=0)])
+            out[lo:lo + CHUNK] = self.batch(padded)[0].reshape(CHUNK, self.n_out)[:len(block)]
+        return out
+
+
 def pose_loops(mech: Mechanism):
     return _pose_loops(physics(mech))
 
@@ -250,8 +252,8 @@ def _pose_loops(mech: Mechanism):
     if jit_enabled():
         try:
             return PoseLoops(kernel)
-        except (OSError, subprocess.CalledProcessError) as err:
-            warnings.warn(f"neckopt: compiling the pose kernel failed ({err}); using CasADi's virtual machine")
+        except cache.CompileError as err:
+            cache.fallback("the pose kernel", err)
     return VMLoops(kernel)
 
 
@@ -272,29 +274,26 @@ def _inplane_outputs(mech: Mechanism, spine: str) -> ca.Function:
     return ca.Function(f"inplane_{spine}", [q], [ca.vertcat(s0, F1, M, S, delta, eq, spine_r)])
 
 
-def inplane_kernel(mech: Mechanism, spine: str) -> Batch:
-    return _inplane_batch(physics(mech), spine)
+def inplane_kernel(mech: Mechanism, spine: str):
+    """The in-plane solve of K keys (K x 6 -> K x 7), compiled or in the VM."""
+    return _inplane_kernel(physics(mech), spine)
 
 
 @functools.lru_cache(maxsize=16)
-def _inplane_batch(mech: Mechanism, spine: str) -> Batch:
-    """_inplane_outputs over CHUNK keys (6 x CHUNK in, 7 x CHUNK out), in parallel."""
-    # The closed form takes microseconds: a thread team would cost more than it saves.
-    f = _inplane_outputs(mech, spine).map(CHUNK, "serial") if spine == "linear" else \
-        parallel_map(_inplane_outputs(mech, spine), CHUNK)
-    return Batch(compile_function(f"inplane_{spine}_{CHUNK}", f))
+def _inplane_kernel(mech: Mechanism, spine: str):
+    f = _inplane_outputs(mech, spine)
+    if jit_enabled():
+        try:
+            # The closed form takes microseconds: a thread team would cost more than it saves.
+            return MapLoop(f"inplane_{spine}", f, 1 << 40 if spine == "linear" else 4)
+        except cache.CompileError as err:
+            cache.fallback(f"the {spine} in-plane solve", err)
+    return VMMap(f)
 
 
 def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
     """keys (K x 6: theta_p, t0, m, h, a, b) -> K x 7 (s0, F1, M, S, delta, eq, spine residual)."""
-    kernel = inplane_kernel(mech, spine)
-    K = len(keys)
-    out = np.empty((K, 7))
-    for lo in range(0, K, CHUNK):
-        block = keys[lo:lo + CHUNK]
-        padded = np.vstack([block, np.repeat(block[-1:], CHUNK - len(block), axis=0)])
-        out[lo:lo + CHUNK] = kernel(padded)[0].reshape(CHUNK, 7)[:len(block)]
-    return out
+    return inplane_kernel(mech, spine)(np.asarray(keys, dtype=float).reshape(-1, len(INPLANE)))
 
 
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,

@@ -181,7 +181,8 @@ def build_elastica(mech: Mechanism, n: int | None = None) -> ElasticaModel:
 
     # fast_newton: plain Newton steps, code-generated (kernels.py compiles it); a failed solve
     # shows in the residual output r, which statics checks.
-    rf = ca.rootfinder("elastica_rf", "fast_newton", equations, {"abstol": 1e-13, "max_iter": 50})
+    rf = ca.rootfinder("elastica_rf", "fast_newton", equations,
+                       {"abstol": 1e-13, "max_iter": 50, "error_on_fail": False})
     Q = ca.MX.sym("q", len(INPLANE))
     zsol = rf(start(Q), Q)
     r = ca.mmax(ca.fabs(equations(zsol, Q))) * F0

@@ -8,16 +8,14 @@ regular at every pose, theta_s = k pi / 2 included.
 """
 from __future__ import annotations
 
-import contextlib
 import functools
-import os
-import tempfile
+import threading
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from . import geometry, spring
+from . import cache, geometry, spring
 from .config import Mechanism
 from .model import POSE, build_elastica, build_model
 
@@ -28,51 +26,83 @@ IPOPT_DEFAULTS = {
 }
 
 
-#: CasADi's SQP with qpOASES (dense active-set QPs) for the small NLPs: a few variables, as in
-#: the worst-pose searches, the linear min-max epigraph and the bounds-only average design.
+#: CasADi's SQP with its own active-set QP solver (qrqp) for the small NLPs: a few variables, as
+#: in the worst-pose searches, the linear min-max epigraph and the bounds-only average design.
 #: IPOPT's fixed cost per iteration (~0.3 ms) dominates such problems; the SQP's is ~20 us. The
-#: Hessian is the exact one, eigenvalue-clipped where it is not positive definite.
+#: Hessian is the exact one, eigenvalue-clipped where it is not positive definite. (qpOASES
+#: prints its licence banner on stdout whenever it allocates memory, which only a process-wide
+#: redirection could hide.)
 SQP_DEFAULTS = {
-    "qpsol": "qpoases", "convexify_strategy": "eigen-clip", "max_iter": 100,
+    "qpsol": "qrqp", "convexify_strategy": "eigen-clip", "max_iter": 100,
     "tol_pr": 1e-10, "tol_du": 1e-10, "min_step_size": 1e-14,
     "print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
-    "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
     "error_on_fail": False,
 }
 
+#: Flags of compiled NLP Functions: their Hessians are large, -O1 compiles them in a fraction of
+#: -O3's time for nearly the same speed.
+NLP_FLAGS = ("-O1",)
 
-def jit_options(level: str = "-O1") -> dict:
-    """Options that make CasADi compile a Function (or an NLP's Functions) with the system gcc."""
-    return {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_name": "neckopt_nlp",
-            "jit_options": {"flags": [level], "verbose": False, "directory": tempfile.gettempdir() + os.sep}}
+
+class Solver:
+    """An nlpsol Function that threads may share. CasADi's `stats()` reads the memory slot of the
+    last call, which another thread's call may reuse, so a call and its stats are taken under
+    one lock (calls of the same solver run one at a time) and the stats are kept per thread."""
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self._lock = threading.Lock()
+        self._local = threading.local()
+
+    def __call__(self, **kwargs) -> dict:
+        with self._lock:
+            try:
+                return self.function(**kwargs)
+            finally:
+                try:
+                    self._local.stats = self.function.stats()
+                except RuntimeError as err:
+                    self._local.stats = err
+
+    def stats(self) -> dict:
+        """The stats of this thread's last call (RuntimeError where CasADi had none)."""
+        st = getattr(self._local, "stats", None)
+        if st is None:
+            raise RuntimeError(f"{self.function.name()}: not called in this thread")
+        if isinstance(st, RuntimeError):
+            raise st
+        return st
+
+
+def nlp_source(solver: ca.Function) -> str:
+    """C of an nlpsol's oracle and every Function it built from it (gradients, Jacobians, Hessian),
+    named as `nlpsol(name, plugin, library)` looks them up."""
+    cg = ca.CodeGenerator("nlp.c", {})
+    cg.add(solver.oracle())
+    for name in solver.get_function():
+        cg.add(solver.get_function(name))
+    return cg.dump()
 
 
 def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | None = None,
-               jit: bool = True) -> ca.Function:
-    """An NLP solver, 'ipopt' or 'sqp' (the small problems), its Functions jit-compiled if `jit`
-    (worth it for solvers built once and called often)."""
-    from .kernels import jit_enabled, quiet
+               jit: bool = True) -> Solver:
+    """An NLP solver, 'ipopt' or 'sqp' (the small problems), its Functions compiled if `jit`
+    (worth it for solvers built once and called often) through the disk cache, else (or without
+    a compiler) in CasADi's VM."""
     opts = merge_options(ipopt_options) if kind == "ipopt" else dict(SQP_DEFAULTS)
-    if jit and jit_enabled():
-        opts.update(jit_options())
-    # qpOASES prints its licence banner when a solver is built; nlpsol writes its generated C in
-    # the working directory (whatever jit_options say): build in the temporary directory.
-    with quiet(), _working_directory(tempfile.gettempdir()):
-        return ca.nlpsol(name, "ipopt" if kind == "ipopt" else "sqpmethod", nlp, opts)
+    plugin = "ipopt" if kind == "ipopt" else "sqpmethod"
+    solver = ca.nlpsol(name, plugin, nlp, opts)
+    if jit and cache.jit_enabled():
+        try:
+            solver = cache.library("nlp", nlp_source(solver), NLP_FLAGS,
+                                   lambda path: ca.nlpsol(name, plugin, str(path), opts))
+        except cache.CompileError as err:
+            cache.fallback(f"NLP {name}", err)
+    return Solver(solver)
 
 
-@contextlib.contextmanager
-def _working_directory(path):
-    here = os.getcwd()
-    os.chdir(path)
-    try:
-        yield
-    finally:
-        os.chdir(here)
-
-
-def solver_status(solver: ca.Function) -> str:
+def solver_status(solver: Solver) -> str:
     """'solved', 'acceptable' or 'failed (<the solver's return status>)' of the last call."""
     try:
         st = solver.stats()
@@ -86,7 +116,7 @@ def solver_status(solver: ca.Function) -> str:
     return f"failed ({ret})"
 
 
-def solver_iterations(solver: ca.Function) -> int:
+def solver_iterations(solver: Solver) -> int:
     try:
         return int(solver.stats().get("iter_count", 0))
     except RuntimeError:
@@ -104,7 +134,7 @@ def merge_options(user: dict | None = None, defaults: dict | None = None) -> dic
 class SquareProblem:
     """A built IPOPT solver for the square system of one spine model."""
     spine: str
-    solver: ca.Function
+    solver: Solver
     scale: np.ndarray       # x = scale * x_scaled
     n_extra: int            # collocation unknowns after the 7 statics unknowns
     options: tuple          # the merged solver options, as sorted (key, value) pairs
@@ -142,5 +172,5 @@ def square_problem(mech: Mechanism, spine: str = "linear", options: tuple = ()) 
     c13 = (Tp[0] + Tp[2] - Tp[1] - Tp[3]) * t0
     g = ca.vertcat(planar, ends, c12, c13) / F0
     opts = merge_options(dict(options))
-    solver = ca.nlpsol(f"square_{spine}", "ipopt", {"x": xs, "p": p, "f": 0, "g": g}, opts)
+    solver = Solver(ca.nlpsol(f"square_{spine}", "ipopt", {"x": xs, "p": p, "f": 0, "g": g}, opts))
     return SquareProblem(spine, solver, scale, n_extra, tuple(sorted(opts.items())))

@@ -6,30 +6,134 @@ import io
 import json
 import math
 import os
-import tempfile
+import secrets
+import stat
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from .result import Solution, Solutions
+from .config import InputError
+from .result import SUCCESS, Solution, Solutions
 
-POSE_COLUMNS = (["theta_s_deg", "theta_p_deg", "theta_s", "theta_p", "t0", "mass", "com_height",
-                 "s0", "F1", "F2", "M"] + [f"T{i}" for i in range(1, 5)] + [f"l{i}" for i in range(1, 5)]
-                + ["residual", "spine_residual", "feasible", "status", "iterations"])
+#: The parasitic motion and loads of SPEC 5 (zero under the paper's Assumption 1).
+OUT_OF_PLANE = ("s_perp", "twist", "F_perp", "M_perp", "M_z")
+
+
+def pose_columns(n: int) -> list[str]:
+    """The batch CSV's columns for n cables: the paper's columns first, in their places (T1..Tn,
+    l1..ln), then SPEC 5's out-of-plane quantities and the tension distribution."""
+    return (["theta_s_deg", "theta_p_deg", "theta_s", "theta_p", "t0", "mass", "com_height",
+             "s0", "F1", "F2", "M"] + [f"T{i}" for i in range(1, n + 1)] + [f"l{i}" for i in range(1, n + 1)]
+            + ["residual", "spine_residual", "feasible", "status", "iterations"]
+            + list(OUT_OF_PLANE) + ["distribution"])
+
+
+#: The columns on the paper's four-cable layout.
+POSE_COLUMNS = pose_columns(4)
+
+
+def _refuse_target(path: Path) -> None:
+    """Refuse to replace a symlink or anything but a regular file (a device, a folder, a FIFO)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    except OSError as err:
+        raise InputError(f"{path}: cannot write: {err.strerror}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise InputError(f"{path}: is a symbolic link; expected a regular file or a new name")
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{path}: is not a regular file ({_kind(st.st_mode)}); expected a regular file or a new name")
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_output_dir(path: str | Path, files: Iterable[str] = ()) -> Path:
+    """Check, before any computation, that a report folder can be created or written.
+
+    Parameters
+    ----------
+    path : the folder (existing or to be created).
+    files : names of files to be written in it; each must be new or a regular file.
+
+    Raises
+    ------
+    InputError
+        One line naming the path and what is wrong.
+    """
+    path = Path(path)
+    if path.exists() or path.is_symlink():
+        if not path.is_dir():
+            what = "a regular file" if path.is_file() else _kind(os.lstat(path).st_mode)
+            raise InputError(f"{path}: is {what}; expected a folder (or a new name)")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise InputError(f"{path}: folder is not writable")
+        for name in files:
+            _refuse_target(path / name)
+        return path
+    parent = path.parent
+    while not (parent.exists() or parent.is_symlink()):
+        if parent == parent.parent:
+            break
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{path}: cannot create the folder: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: cannot create the folder: {parent} is not writable")
+    return path
+
+
+def check_output_file(path: str | Path) -> Path:
+    """Check, before any computation, that a file can be written atomically at path.
+
+    Raises
+    ------
+    InputError
+        When path is a symlink, a device, a folder or anything but a regular file, or its
+        folder cannot be created or written.
+    """
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        raise InputError(f"{path}: expected a file name")
+    _refuse_target(path)
+    check_output_dir(path.parent)
+    return path
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> None:
-    """Write a file so that readers see the old content or the new, never half of it."""
+    """Write a file so that readers see the old content or the new, never half of it.
+
+    The file gets mode 0o666 minus the umask, like any new file; a symlink or a non-regular
+    file at path is refused (InputError), never replaced. The temporary file is removed on
+    any error.
+    """
     path = Path(path)
+    _refuse_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    payload = data.encode() if isinstance(data, str) else data
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            # os.open applies the umask to 0o666 (mkstemp would give 0o600).
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)
+        except FileExistsError:
+            continue
+        break
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
+            f.write(payload)
+        _refuse_target(path)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -54,19 +158,53 @@ def _jsonable(obj):
     return obj
 
 
+def _with_success(record: dict, success: bool) -> dict:
+    """The record with `success` right after `status` (statuses read the same across commands)."""
+    out = {}
+    for k, v in record.items():
+        out[k] = v
+        if k == "status":
+            out["success"] = bool(success)
+    out.setdefault("success", bool(success))
+    return out
+
+
+def design_record(res) -> dict:
+    """The JSON record of a design result: DesignResult.to_dict() plus `success`."""
+    return _with_success(res.to_dict(), res.status in SUCCESS)
+
+
+def workspace_failures(ws) -> np.ndarray:
+    """Indices of the grid poses whose solve failed (a numerical failure, not a physical answer)."""
+    return np.flatnonzero(np.asarray(ws.nominal.status) == "failed")
+
+
+def workspace_summary(ws) -> dict:
+    """WorkspaceResult.summary() plus `status` ("solved", or "failed" when a grid pose's solve
+    failed) and `success`."""
+    s = ws.summary()
+    failed = workspace_failures(ws)
+    status = "failed" if len(failed) else "solved"
+    s = {**s, "status": status, "failed_poses": int(len(failed))}
+    return _with_success(s, status in SUCCESS)
+
+
 def _num(x: float) -> str:
     return "" if not math.isfinite(x) else repr(float(x))
 
 
 def pose_rows(sols: Solutions) -> Iterable[list]:
+    """The rows of solutions_csv, in the order of pose_columns."""
     feasible = sols.feasible
+    parasitic = [sols.out_of_plane(k) for k in OUT_OF_PLANE]
     for i in range(len(sols)):
         yield ([_num(math.degrees(sols.theta_s[i])), _num(math.degrees(sols.theta_p[i])),
                 _num(sols.theta_s[i]), _num(sols.theta_p[i]), _num(sols.t0[i]), _num(sols.mass[i]),
                 _num(sols.com_height[i]), _num(sols.s0[i]), _num(sols.F1[i]), _num(sols.F2[i]),
                 _num(sols.M[i])] + [_num(v) for v in sols.tensions[i]] + [_num(v) for v in sols.lengths[i]]
                + [_num(sols.residual[i]), _num(sols.spine_residual[i]), str(bool(feasible[i])).lower(),
-                  str(sols.status[i]), str(int(sols.iterations[i]))])
+                  str(sols.status[i]), str(int(sols.iterations[i]))]
+               + [_num(v[i]) for v in parasitic] + [sols.distribution])
 
 
 def csv_text(header: Sequence[str], rows: Iterable[Sequence]) -> str:
@@ -78,7 +216,8 @@ def csv_text(header: Sequence[str], rows: Iterable[Sequence]) -> str:
 
 
 def solutions_csv(sols: Solutions) -> str:
-    return csv_text(POSE_COLUMNS, pose_rows(sols))
+    """One CSV row per pose (pose_columns; the cable count from the tensions' shape)."""
+    return csv_text(pose_columns(np.shape(sols.tensions)[1]), pose_rows(sols))
 
 
 def table(header: Sequence[str], rows: Iterable[Sequence], align: str | None = None) -> str:
@@ -97,18 +236,40 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence]) -> str:
     return "\n".join(out) + "\n"
 
 
-def solution_text(s: Solution) -> str:
-    """A readable summary of one pose."""
+def is_general(s: Solution) -> bool:
+    """Whether a solution comes from SPEC 5's general model, judged from the solution alone: the
+    rod, a non-planar distribution or a cable count other than the paper's four."""
+    return s.model == "rod" or s.distribution != "planar" or len(s.tensions) != 4
+
+
+def solution_text(s: Solution, general: bool | None = None) -> str:
+    """A readable summary of one pose.
+
+    Parameters
+    ----------
+    s : the solution.
+    general : whether it was solved by SPEC 5's general model (statics.uses_general); None
+        judges from the solution (is_general). The general model adds the distribution and a
+        line of the out-of-plane motion and loads; the paper's planar path prints as it always has.
+    """
     def f(x, spec=".6g"):
         return "n/a" if not math.isfinite(x) else format(x, spec)
+    general = is_general(s) if general is None else general
     lines = [
         f"pose      theta_s = {math.degrees(s.theta_s):g} deg, theta_p = {math.degrees(s.theta_p):g} deg, "
         f"t0 = {s.t0:g} m;  payload m = {s.mass:g} kg at h = {s.com_height:g} m",
-        f"model     {s.model} ({s.method});  status {s.status}"
+        f"model     {s.model} ({s.method})" + (f", distribution {s.distribution}" if general else "")
+        + f";  status {s.status}"
         + (f" after {s.iterations} iterations" if s.iterations else "") + (f"  [{s.message}]" if s.message else ""),
         f"spring    s0 = {f(s.s0)} m, F1 = {f(s.F1)} N, F2 = {f(s.F2)} N, M = {f(s.M)} N m",
+    ]
+    if general:
+        # + 0.0 turns the -0.0 of an exactly planar solution into 0.
+        lines.append(f"3D spine  s_perp = {f(s.s_perp + 0.0)} m, twist = {f(s.twist + 0.0)} rad ({f(math.degrees(s.twist) + 0.0, '.3g')} deg), "
+                     f"F_perp = {f(s.F_perp + 0.0)} N, M_perp = {f(s.M_perp + 0.0)} N m, M_z = {f(s.M_z + 0.0)} N m")
+    lines += [
         table(["cable", "tension [N]", "length [m]"],
-              [[i + 1, f(s.tensions[i]), f(s.lengths[i])] for i in range(4)]).rstrip(),
+              [[i + 1, f(t), f(v)] for i, (t, v) in enumerate(zip(s.tensions, s.lengths))]).rstrip(),
         f"residual  {s.residual:.2e} (max abs of the six balance components, N / N m); "
         f"spine {s.spine_residual:.2e} N m",
         f"feasible  {'yes' if s.feasible else 'no'}",
@@ -135,29 +296,48 @@ class Progress:
         self.stream.flush()
 
 
-WORKSPACE_COLUMNS = (["theta_s_deg", "theta_p_deg", "theta_s", "theta_p", "s0", "F1", "M"]
-                     + [f"T{i}" for i in range(1, 5)] + [f"l{i}" for i in range(1, 5)]
-                     + [f"T{i}_min" for i in range(1, 5)] + [f"T{i}_max" for i in range(1, 5)]
-                     + ["residual", "status", "equilibrium", "feasible", "limiting_cable", "margin"])
+def workspace_columns(n: int) -> list[str]:
+    """poses.csv's columns for n cables: the paper's first, in their places, then SPEC 5's
+    out-of-plane quantities of the nominal payload."""
+    cables = range(1, n + 1)
+    return (["theta_s_deg", "theta_p_deg", "theta_s", "theta_p", "s0", "F1", "M"]
+            + [f"T{i}" for i in cables] + [f"l{i}" for i in cables]
+            + [f"T{i}_min" for i in cables] + [f"T{i}_max" for i in cables]
+            + ["residual", "status", "equilibrium", "feasible", "limiting_cable", "margin"] + list(OUT_OF_PLANE)
+            + ["feasible_any"])
+
+
+#: The columns on the paper's four-cable layout.
+WORKSPACE_COLUMNS = workspace_columns(4)
 
 
 def workspace_csv(ws) -> str:
+    """poses.csv of a workspace report (the cable count from the tensions' shape)."""
     n = ws.nominal
     feas, lim, margin = ws.feasible, ws.limiting_cable, ws.margin
+    parasitic = [n.out_of_plane(k) for k in OUT_OF_PLANE]
+    # Empty where the existence criterion was not decided (the planar-only elastica).
+    any_ = [""] * len(n) if ws.feasible_any is None else [str(bool(v)).lower() for v in ws.feasible_any]
     rows = ([_num(math.degrees(n.theta_s[k])), _num(math.degrees(n.theta_p[k])), _num(n.theta_s[k]),
              _num(n.theta_p[k]), _num(n.s0[k]), _num(n.F1[k]), _num(n.M[k])]
             + [_num(v) for v in n.tensions[k]] + [_num(v) for v in n.lengths[k]]
             + [_num(v) for v in ws.low[k]] + [_num(v) for v in ws.high[k]]
             + [_num(n.residual[k]), str(n.status[k]), str(bool(ws.equilibrium[k])).lower(),
                str(bool(feas[k])).lower(), str(int(lim[k])), _num(margin[k])]
+            + [_num(v[k]) for v in parasitic] + [any_[k]]
             for k in range(len(n)))
-    return csv_text(WORKSPACE_COLUMNS, rows)
+    return csv_text(workspace_columns(np.shape(n.tensions)[1]), rows)
+
+
+#: The files of a workspace report (workspace_files), so that their paths can be checked first.
+WORKSPACE_FILES = ("summary.json", "poses.csv", "feasibility.png", "cables.png", "cables_fixed_bend.png",
+                   "tension_measures.png", "report.md")
 
 
 def workspace_files(ws) -> dict[str, bytes | str]:
     """Every file of a workspace report, by name (written together by write_files)."""
     from . import figures
-    s = ws.summary()
+    s = workspace_summary(ws)
     ns, np_ = len(ws.theta_s), len(ws.theta_p)
     grid = lambda a: a.reshape(np_, ns, *a.shape[1:])     # noqa: E731  (theta_p rows, theta_s columns)
     name = ws.mechanism.name
@@ -190,7 +370,12 @@ def workspace_markdown(ws, s: dict) -> str:
     cmin, cmax = s["continuous"]["min_tension"], s["continuous"]["max_tension"]
     rows = [
         ["poses (grid)", f"{s['poses']} = {s['grid'][0]} x {s['grid'][1]}"],
-        ["feasible", f"{s['feasible']} ({100 * s['fraction']:.2f} %)"],
+        ["feasible", f"{s['feasible']} ({100 * s['fraction']:.2f} %) with the {s['distribution']} distribution"],
+        ["feasible with some distribution (feasible_any)",
+         "not decided" + (f" ({s['feasible_any_reason']})" if s["feasible_any_reason"] else "")
+         if s["feasible_any"] is None else
+         f"{s['feasible_any']} ({100 * s['fraction_any']:.2f} %)"
+         + (f"; {s['feasible_any_reason']}" if s["feasible_any_reason"] else "")],
         ["no equilibrium for some payload", s["no_equilibrium"]],
         ["min tension (grid)", f"{_fmt(s['min_tension'])} N, cable {s['min_tension_at']['cable']} at "
                                f"θs = {s['min_tension_at']['theta_s_deg']:.2f}°, θp = {s['min_tension_at']['theta_p_deg']:.2f}°"],
@@ -200,7 +385,7 @@ def workspace_markdown(ws, s: dict) -> str:
                                      f"{cmin['theta_s_deg']:.3f}°, θp = {cmin['theta_p_deg']:.3f}°, m = {cmin['mass']:.4g} kg, h = {cmin['com_height']:.4g} m"],
         ["max tension (continuous)", f"{_fmt(cmax['tension'])} N, cable {cmax['cable']} at θs = "
                                      f"{cmax['theta_s_deg']:.3f}°, θp = {cmax['theta_p_deg']:.3f}°, m = {cmax['mass']:.4g} kg, h = {cmax['com_height']:.4g} m"],
-        ["verdict", f"**{s['verdict']}**" + ("" if s["certified"] else
+        ["verdict", f"**{s['verdict']}**" + ("" if s["certified"] or not ws.searched else
                                                " (the continuous extremes cross a limit the grid respects)")],
         ["worst pose", f"θs = {s['worst_pose']['theta_s_deg']:.2f}°, θp = {s['worst_pose']['theta_p_deg']:.2f}°, "
                        f"cable {s['worst_pose']['cable']}, margin {_fmt(s['worst_pose']['margin'])} N"],
@@ -214,9 +399,13 @@ def workspace_markdown(ws, s: dict) -> str:
             f"h ∈ [{m.payload.com_height[0]:g}, {m.payload.com_height[1]:g}] m, "
             f"tension limits [{lim.tension_min:g}, {'∞' if lim.tension_max is None else format(lim.tension_max, 'g')}] N.",
             "", "A pose is feasible when, for every payload in the set, the equilibrium exists and every "
-            "tension is within the limits. The extremes over the payload set come from a 3 × 3 box grid "
-            "polished by IPOPT; the continuous extremes from a local IPOPT search over (θs, θp, m, h) "
-            "started at the grid's worst poses.", "",
+            "tension is within the limits. " + (
+                "The extremes over the payload set come from a 3 × 3 box grid polished by IPOPT; the "
+                "continuous extremes from a local IPOPT search over (θs, θp, m, h) started at the grid's "
+                "worst poses." if ws.searched else
+                "The extremes over the payload set come from its 3 × 3 box grid (not polished, no "
+                "continuous search or certificate on SPEC 5's general model): the verdict rests on the "
+                "grids."), "",
             markdown_table(["quantity", "value"], rows), "",
             "## Figures", "",
             "![feasibility](feasibility.png)", "",
@@ -238,6 +427,8 @@ def _yaml(data) -> str:
 def write_files(out_dir: str | Path, files: dict[str, bytes | str]) -> list[Path]:
     """Write a report's files, each atomically; the folder is created as needed."""
     out = Path(out_dir)
+    for name in files:          # refuse before writing any, so no report is left half-replaced
+        _refuse_target(out / name)
     written = []
     for name, data in files.items():
         write_atomic(out / name, data)

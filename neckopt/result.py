@@ -36,14 +36,21 @@ class Solution:
     F1: float
     F2: float
     M: float
-    tensions: tuple[float, float, float, float]
-    lengths: tuple[float, float, float, float]
+    tensions: tuple[float, ...]     # N of them (4 on the paper's layout)
+    lengths: tuple[float, ...]
     residual: float          # max abs of the six balance components (N, N m)
     spine_residual: float    # buckling end conditions / collocation residual off the nodes (N m)
     status: str
     iterations: int
     feasible: bool
     message: str = ""
+    # SPEC 5: the parasitic motion and loads out of the bending plane (zero under Assumption 1).
+    s_perp: float = 0.0
+    twist: float = 0.0
+    F_perp: float = 0.0
+    M_perp: float = 0.0
+    M_z: float = 0.0
+    distribution: str = "planar"
 
     @property
     def success(self) -> bool:
@@ -57,17 +64,23 @@ class Solution:
             "theta_s_deg": math.degrees(self.theta_s), "theta_p_deg": math.degrees(self.theta_p),
             "mass": self.mass, "com_height": self.com_height,
             "s0": _clean(self.s0), "F1": _clean(self.F1), "F2": _clean(self.F2), "M": _clean(self.M),
+            "s_perp": _clean(self.s_perp), "twist": _clean(self.twist), "F_perp": _clean(self.F_perp),
+            "M_perp": _clean(self.M_perp), "M_z": _clean(self.M_z),
             "tensions": [_clean(t) for t in self.tensions],
             "lengths": [_clean(v) for v in self.lengths],
             "residual": _clean(self.residual), "spine_residual": _clean(self.spine_residual),
-            "feasible": bool(self.feasible), "status": self.status,
+            "feasible": bool(self.feasible), "status": self.status, "success": self.success,
+            "distribution": self.distribution,
             "iterations": int(self.iterations), "message": self.message,
         }
 
 
 @dataclass(frozen=True)
 class Solutions:
-    """A batch of poses as arrays (N poses; tensions and lengths N x 4)."""
+    """A batch of poses as arrays (K poses; tensions and lengths K x N for N cables).
+
+    s_perp, twist, F_perp, M_perp, M_z are None where the model has none (Assumption 1): zero.
+    """
     model: str
     method: str
     limits: Limits
@@ -87,6 +100,17 @@ class Solutions:
     status: np.ndarray
     iterations: np.ndarray
     messages: tuple[str, ...] = field(default=())
+    s_perp: np.ndarray | None = None
+    twist: np.ndarray | None = None
+    F_perp: np.ndarray | None = None
+    M_perp: np.ndarray | None = None
+    M_z: np.ndarray | None = None
+    distribution: str = "planar"
+
+    def out_of_plane(self, name: str) -> np.ndarray:
+        """s_perp, twist, F_perp, M_perp or M_z per pose (zeros under Assumption 1)."""
+        v = getattr(self, name)
+        return np.where(self.success, 0.0, np.nan) if v is None else v
 
     def __len__(self) -> int:
         return len(self.theta_s)
@@ -110,7 +134,9 @@ class Solutions:
             float(self.F2[i]), float(self.M[i]), tuple(map(float, self.tensions[i])),
             tuple(map(float, self.lengths[i])), float(self.residual[i]), float(self.spine_residual[i]),
             str(self.status[i]), int(self.iterations[i]), bool(self.feasible[i]),
-            self.messages[i] if self.messages else "")
+            self.messages[i] if self.messages else "",
+            *(float(self.out_of_plane(k)[i]) for k in ("s_perp", "twist", "F_perp", "M_perp", "M_z")),
+            self.distribution)
 
     def __iter__(self):
         return (self[i] for i in range(len(self)))

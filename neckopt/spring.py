@@ -54,17 +54,33 @@ def linear_end_conditions(F2, beta, t0, theta_p):
     return P, c, d
 
 
+def _end_inverse(F2, beta, t0, P):
+    """P^-1 of (21)-(22), with det P in its factored form -2 sin(x/2) (2 sin(x/2) - x cos(x/2)):
+    no cancellation between the two products at the x of interest."""
+    x = ca.sqrt(F2 / beta) * t0
+    det = -2 * ca.sin(x / 2) * (2 * ca.sin(x / 2) - x * ca.cos(x / 2))
+    return ca.vertcat(ca.horzcat(P[1, 1], -P[0, 1]), ca.horzcat(-P[1, 0], P[0, 0])) / det
+
+
 def linear_loads(F2, beta, t0, theta_p):
     """(D1, E1, D2, E2) of (23)-(24): F1 = D1 s0 + E1, M = D2 s0 + E2."""
     P, c, d = linear_end_conditions(F2, beta, t0, theta_p)
-    # det P in its factored form -2 sin(x/2) (2 sin(x/2) - x cos(x/2)): no cancellation
-    # between the two products at the x of interest.
-    x = ca.sqrt(F2 / beta) * t0
-    det = -2 * ca.sin(x / 2) * (2 * ca.sin(x / 2) - x * ca.cos(x / 2))
-    inv = ca.vertcat(ca.horzcat(P[1, 1], -P[0, 1]), ca.horzcat(-P[1, 0], P[0, 0])) / det
+    inv = _end_inverse(F2, beta, t0, P)
     D = -inv @ c
     E = -inv @ d
     return D[1], E[1], D[0], E[0]
+
+
+def linear_loads_slope(F2, beta, t0):
+    """(D1, e1, D2, e2): (23)-(24) per unit top slope, F1 = D1 s0 + e1 s'(t0), M = D2 s0 + e2 s'(t0).
+
+    The same end conditions in any plane through the axis (SPEC 5 applies them to both base planes).
+    """
+    P, c, _ = linear_end_conditions(F2, beta, t0, 0.0)
+    inv = _end_inverse(F2, beta, t0, P)
+    D = -inv @ c
+    e = inv @ ca.vertcat(0, F2)
+    return D[1], e[1], D[0], e[0]
 
 
 # --- elastica: Chebyshev collocation of (18) --------------------------------------------------

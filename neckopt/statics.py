@@ -24,14 +24,27 @@ from .model import build_elastica, build_model
 from .problem import square_problem
 from .result import STATUSES, Solution, Solutions
 
-MODELS = ("linear", "elastica")
-METHODS = {"linear": ("closed-form", "ipopt"), "elastica": ("ipopt", "newton")}
-DEFAULT_METHOD = {"linear": "closed-form", "elastica": "ipopt"}
+MODELS = ("linear", "elastica", "rod")
+METHODS = {"linear": ("closed-form", "ipopt"), "elastica": ("ipopt", "newton"), "rod": ("newton",)}
+DEFAULT_METHOD = {"linear": "closed-form", "elastica": "ipopt", "rod": "newton"}
 #: The batched method of each model, for grids.
-BATCH_METHOD = {"linear": "closed-form", "elastica": "newton"}
+BATCH_METHOD = {"linear": "closed-form", "elastica": "newton", "rod": "newton"}
 
-#: A pose is "solved" when its balance residual is below RESIDUAL_RTOL * (F2 + m g) (N, N m).
+#: A pose is "solved" when its balance residual is below RESIDUAL_RTOL * max(F2 + m g, max |T_i|)
+#: (N, N m): relative to the forces that meet in the balance, whose rounding errors it measures.
 RESIDUAL_RTOL = 1e-10
+
+#: Near the critical load the end conditions (21)-(22) are singular: their determinant vanishes
+#: like delta = 1 - x / (2 pi), and the loads grow like 1 / delta, so the in-plane solve amplifies
+#: rounding (relative eps ~ 2.2e-16) by ~1 / delta. Where eps / delta exceeds RESIDUAL_RTOL the
+#: numbers cannot hold to the accuracy "solved" promises: the pose is "singular". At the
+#: prototype's data, 1 - x/(2 pi) = 5e-7 gives tensions of ~1e6 N that a relative change of the
+#: rigidity far below its four printed digits would flip in sign.
+BUCKLING_DELTA_MIN = np.finfo(float).eps / RESIDUAL_RTOL
+
+#: A solved pose within this critical load margin (F2_cr / F2 - 1) carries a message saying so:
+#: its loads are amplified by ~1 / (margin), e.g. tensions of -77 N at 1 % where 20 N are usual.
+BUCKLING_WARN_MARGIN = 1e-2
 
 #: An elastica pose is "solved" only if |(18)| between the collocation nodes is below
 #: SPINE_RTOL * F2 t0 (N m); at the prototype and 20 deg it is ~1e-10 of that scale.
@@ -70,6 +83,21 @@ def check_pose(mech: Mechanism, theta_p: np.ndarray, t0: np.ndarray) -> None:
                          f"{mech.spring.free_length:g} m (a compressed spring)")
 
 
+#: The largest payload weight m g and centre-of-mass height |h| a solve takes (N, m): far beyond
+#: any neck, and far enough from overflow that every product of the balance stays finite.
+MAX_WEIGHT, MAX_COM_HEIGHT = 1e12, 1e3
+
+
+def check_payload(mech: Mechanism, mass: np.ndarray, com_height: np.ndarray) -> None:
+    """Reject payloads no balance can be computed with (InputError with the offending value)."""
+    bad = ~((mass >= 0) & (mass <= MAX_WEIGHT / mech.gravity))
+    if bad.any():
+        raise InputError(f"mass = {mass[bad][0]:g} kg: expected 0 <= m with a weight m g below {MAX_WEIGHT:g} N")
+    bad = ~(np.abs(com_height) <= MAX_COM_HEIGHT)
+    if bad.any():
+        raise InputError(f"com_height = {com_height[bad][0]:g} m: expected |h| <= {MAX_COM_HEIGHT:g} m")
+
+
 def _columns(values) -> list[ca.DM]:
     return [ca.DM(np.atleast_1d(v).astype(float)).T for v in values]
 
@@ -83,17 +111,41 @@ def _per_pose(dm, n: int) -> np.ndarray:
     return np.array(dm, dtype=float).reshape(n, -1)
 
 
+def uses_general(mech: Mechanism, model: str, distribution: str | None) -> bool:
+    """Whether a solve needs the general model of SPEC 5 (distribution.py): any layout but the
+    paper's, the rod, or a distribution other than SPEC 2's planar one."""
+    return model == "rod" or not mech.is_paper_layout or distribution not in (None, "planar")
+
+
 def solve_poses(mech: Mechanism, theta_s, theta_p, t0=None, *, model: str = "linear",
-                method: str | None = None, mass=None, com_height=None,
+                method: str | None = None, mass=None, com_height=None, distribution: str | None = None,
                 progress: Callable[[int, int], None] | None = None) -> Solutions:
-    """Solve a batch of poses (radians, metres; arrays broadcast together)."""
-    method = resolve_method(model, method)
+    """Solve a batch of poses (radians, metres; arrays broadcast together).
+
+    The paper's layout with the planar distribution (its default) is SPEC 2; any other layout,
+    distribution or the rod spine is the general model of SPEC 5 (solved by Newton's method).
+    """
+    general = uses_general(mech, model, distribution)
+    if general:
+        resolve_method(model, None)
+        if method not in (None, "newton"):
+            raise InputError(f"method {method!r}: the general model (SPEC 5; here {mech.name}, model {model}, "
+                             f"distribution {distribution or 'default'}) is solved by Newton's method; "
+                             "expected newton")
+        method = "newton"
+    else:
+        method = resolve_method(model, method)
     m_nom, h_nom = mech.payload.nominal
     arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (
         theta_s, theta_p, mech.t0 if t0 is None else t0,
         m_nom if mass is None else mass, h_nom if com_height is None else com_height)))
     ts, tp, t0s, ms, hs = (np.ravel(a).copy() for a in arrays)
     check_pose(mech, tp, t0s)
+    check_payload(mech, ms, hs)
+    if general:
+        from . import distribution as dist
+        chosen = dist.check_distribution(mech, distribution, model)
+        return dist.solve(mech, model, chosen, ts, tp, t0s, ms, hs)
     if method == "ipopt":
         fields = _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress)
     else:
@@ -103,10 +155,10 @@ def solve_poses(mech: Mechanism, theta_s, theta_p, t0=None, *, model: str = "lin
 
 def solve(mech: Mechanism, theta_s: float, theta_p: float, t0: float | None = None, *,
           model: str = "linear", method: str | None = None, mass: float | None = None,
-          com_height: float | None = None) -> Solution:
+          com_height: float | None = None, distribution: str | None = None) -> Solution:
     """Solve one pose (radians, metres). The payload defaults to the config's nominal one."""
     return solve_poses(mech, theta_s, theta_p, t0, model=model, method=method,
-                       mass=mass, com_height=com_height)[0]
+                       mass=mass, com_height=com_height, distribution=distribution)[0]
 
 
 def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
@@ -118,7 +170,7 @@ def _solve_inplane(mech, model, ts, tp, t0s, ms, hs) -> dict:
     n = len(ts)
     return dict(s0=sol[inverse, 0], F1=sol[inverse, 1], M=sol[inverse, 2], T=T, l=l,
                 status=status_u[inverse], spine_residual=sol[inverse, 6], iterations=np.zeros(n, dtype=int),
-                messages=("",) * n, residual=residual)
+                messages=("",) * n, residual=residual, inplane_residual=sol[inverse, 5])
 
 
 def _inplane_keys(mech, model, keys):
@@ -174,19 +226,27 @@ def _continuation_rootfinder(mech):
 
 
 def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, model: str = "linear",
-               mass: float | None = None, com_height: float | None = None) -> Solutions:
+               mass: float | None = None, com_height: float | None = None,
+               distribution: str | None = None) -> Solutions:
     """The tensor grid theta_s x theta_p (radians; theta_s fastest in the result), batched.
 
-    s0, F1 and M are solved once per theta_p; the tensions and the six-component residual of every
-    pose come from one compiled kernel.
+    On the paper's layout (planar) s0, F1 and M are solved once per theta_p; the tensions and the
+    six-component residual of every pose come from one compiled kernel. Other layouts, the rod and
+    other distributions take the general model's batched solve (solve_poses).
     """
     resolve_method(model, None)
+    if uses_general(mech, model, distribution):
+        ts1, tp1 = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (theta_s, theta_p))
+        TP, TS = np.meshgrid(tp1, ts1, indexing="ij")
+        return solve_poses(mech, TS.ravel(), TP.ravel(), t0, model=model, mass=mass, com_height=com_height,
+                           distribution=distribution)
     m_nom, h_nom = mech.payload.nominal
     t0 = mech.t0 if t0 is None else float(t0)
     m = m_nom if mass is None else float(mass)
     h = h_nom if com_height is None else float(com_height)
     ts1, tp1 = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (theta_s, theta_p))
     check_pose(mech, tp1, np.array([t0]))
+    check_payload(mech, np.array([m]), np.array([h]))
     keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
     sol, status_p = _inplane_keys(mech, model, keys)
     T, l, residual = kernels.grid(mech, ts1, tp1, sol, t0, m, h)
@@ -197,7 +257,7 @@ def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, mo
     return _finish(mech, model, BATCH_METHOD[model], ts, tp, np.full(n, t0), np.full(n, m), np.full(n, h),
                    s0=sol[rep, 0], F1=sol[rep, 1], M=sol[rep, 2], T=T.reshape(n, 4), l=l.reshape(n, 4),
                    status=status_p[rep], spine_residual=sol[rep, 6], iterations=np.zeros(n, dtype=int),
-                   messages=("",) * n, residual=residual.ravel())
+                   messages=("",) * n, residual=residual.ravel(), inplane_residual=sol[rep, 5])
 
 
 def _load_scale(mech, t0, mass):
@@ -225,14 +285,21 @@ def _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress) -> dict:
             candidates = [starts[k]]
         else:
             neutral = prob.initial_guess(mech, t0s[k], ms[k])
-            candidates = [neutral] if previous is None else [previous, neutral]
-        for x0 in candidates:
+            # Near the buckling limit the square system has far roots (s0 of metres) that IPOPT
+            # can reach from the neutral start: the closed form's solution is the last resort.
+            candidates = ([] if previous is None else [previous]) + [neutral, lambda k=k: _closed_form_start(
+                mech, ts[k], tp[k], t0s[k], ms[k], hs[k])]
+        for j, x0 in enumerate(candidates):
+            x0 = x0() if callable(x0) else x0
             sol = prob.solver(x0=x0 / prob.scale, p=p, lbg=0, ubg=0)
             stats = prob.solver.stats()
             iters[k] += stats["iter_count"]
             ret = stats["return_status"]
             status[k] = _IPOPT_STATUS.get(ret, "failed")
-            if status[k] in ("solved", "acceptable"):
+            s0_k = float(np.array(sol["x"]).ravel()[0] * prob.scale[0])
+            # The closed form's start leads to its own (the physical) root: no bound on s0 there.
+            far = s0_k > t0s[k] and j < len(candidates) - 1
+            if status[k] in ("solved", "acceptable") and on_branch(s0_k, tp[k], t0s[k]) and not far:
                 break
         messages.append("" if status[k] == "solved" else f"IPOPT: {ret}")
         if status[k] in ("solved", "acceptable"):
@@ -253,11 +320,30 @@ def _solve_ipopt(mech, model, ts, tp, t0s, ms, hs, progress) -> dict:
                 spine_residual=spine_r, iterations=iters, messages=tuple(messages))
 
 
+#: s0 may fall below zero by this fraction of t0 at the straight spring (the solvers' accuracy).
+BRANCH_TOL = 1e-12
+
+
+def on_branch(s0, theta_p, t0):
+    """The physical branch (SPEC 2): s0 >= 0 for theta_p > 0, to BRANCH_TOL t0."""
+    s0, theta_p, t0 = (np.asarray(v, dtype=float) for v in (s0, theta_p, t0))
+    with np.errstate(invalid="ignore"):
+        return (s0 >= -BRANCH_TOL * t0) | (theta_p == 0)
+
+
+def _closed_form_start(mech, theta_s, theta_p, t0, m, h):
+    """x = (s0, F1, M, T1..T4) of the linear closed form at one pose (an IPOPT start)."""
+    f = _solve_inplane(mech, "linear", *(np.array([v], dtype=float) for v in (theta_s, theta_p, t0, m, h)))
+    return np.r_[f["s0"], f["F1"], f["M"], f["T"].ravel()]
+
+
 def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status, spine_residual,
-            iterations, messages, residual=None) -> Solutions:
+            iterations, messages, residual=None, inplane_residual=None) -> Solutions:
     """Residual of all six balance components; poses that fail it, or failed, carry NaN.
 
-    `residual` is the kernels' six-component residual where the batched paths computed it already.
+    `residual` is the kernels' six-component residual where the batched paths computed it already;
+    `inplane_residual` their in-plane column (the discriminant of (25) on the linear spine, Newton's
+    equation residual on the elastica), which the messages of unsolved poses quote.
     """
     if residual is None:
         n = len(ts)
@@ -267,25 +353,42 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
         residual = np.max(np.abs(r), axis=0)
     code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
         np.array([CODE[str(v)] for v in status], dtype=np.int8)
+    code_in = code.copy()
     # Grids share one t0 and payload: evaluate the spring quantities once, not per pose.
     same = bool(len(t0s) and (t0s == t0s[0]).all() and (ms == ms[0]).all())
     t0_eval, m_eval = (t0s[:1], ms[:1]) if same else (t0s, ms)
-    code = np.where(spring.buckling_parameter(mech.spring, t0_eval) >= 2 * math.pi, CODE["buckled"], code)
+    x = np.asarray(spring.buckling_parameter(mech.spring, t0_eval), dtype=float)
+    delta = 1 - x / (2 * math.pi)
+    code = np.where(delta <= 0, CODE["buckled"], code)
+    near = (delta > 0) & (delta < BUCKLING_DELTA_MIN)
+    code[near & (code <= CODE["acceptable"])] = CODE["singular"]
     tol = RESIDUAL_RTOL * _load_scale(mech, t0_eval, m_eval)
     bad_numbers = ~np.isfinite(residual)
     if not np.isfinite(T).all():        # the per-pose check is slow on 10^5 rows: only when needed
         bad_numbers |= ~np.isfinite(T).all(axis=1)
-    code[(code == CODE["solved"]) & (bad_numbers | (residual > tol))] = CODE["singular"]
+    over = (code == CODE["solved"]) & (residual > tol)
+    if over.any():                      # the tensions' size raises the scale only where they exceed F2 + m g
+        tol = np.broadcast_to(tol, code.shape).copy()
+        tol[over] = RESIDUAL_RTOL * np.maximum(tol[over] / RESIDUAL_RTOL,
+                                               np.abs(np.asarray(T, dtype=float)[over]).max(axis=1))
+    unbalanced = (code == CODE["solved"]) & (bad_numbers | (residual > tol))
+    code[unbalanced] = CODE["singular"]
+    unresolved = np.zeros(len(code), bool)
     if model == "elastica":
         # A collocation that does not resolve (18) between its nodes is not a solution of (18):
         # raise elastica.nodes (seen only for bends far outside the workspace).
         F2t0 = np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float) * t0_eval
-        unresolved = ~(np.asarray(spine_residual, dtype=float) <= SPINE_RTOL * F2t0)
-        code[unresolved & (code <= CODE["acceptable"])] = CODE["failed"]
+        unresolved = ~(np.asarray(spine_residual, dtype=float) <= SPINE_RTOL * F2t0) & (code <= CODE["acceptable"])
+        code[unresolved] = CODE["failed"]
     # The physical branch has s0 >= 0 for theta_p > 0 (SPEC 2); far outside the workspace (theta_p
     # near 80 deg at the prototype) the roots left are not it.
-    off_branch = (np.asarray(s0, dtype=float) < 0) & (tp > 0) & (code <= CODE["acceptable"])
+    with np.errstate(invalid="ignore"):
+        off_branch = ~on_branch(s0, tp, t0s) & np.isfinite(np.asarray(s0, dtype=float)) & (code <= CODE["acceptable"])
     code[off_branch] = CODE["no_equilibrium"] if model == "linear" else CODE["failed"]
+    with np.errstate(divide="ignore"):
+        warn = (code <= CODE["acceptable"]) & ((2 * math.pi / x) ** 2 - 1 < BUCKLING_WARN_MARGIN)
+    messages = _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol,
+                         spine_residual, inplane_residual, x, unbalanced, unresolved, off_branch, warn)
     dead = code > CODE["acceptable"]
     status = np.full(len(code), STATUSES[code[0]], dtype=STATUS_DTYPE) if len(code) and (code == code[0]).all() \
         else _STATUS_NAMES[code]
@@ -297,3 +400,56 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
     return Solutions(model, method, mech.limits, ts, tp, t0s, ms, hs, s0, F1, F2, M, T, l,
                      residual, np.asarray(spine_residual, dtype=float), status,
                      np.asarray(iterations, dtype=int), tuple(messages))
+
+
+def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol, spine_residual,
+              inplane_residual, x, unbalanced, unresolved, off_branch, warn) -> tuple:
+    """Why each pose is not solved (and a word on solved ones near the buckling limit); the
+    messages the solver gave are kept where _finish did not change the status."""
+    explain = np.flatnonzero((code > CODE["acceptable"]) | warn)
+    if not len(explain):
+        return tuple(messages)
+    out = list(messages) if len(messages) == len(code) else [""] * len(code)
+    at = (lambda v, k: v[0] if len(v) == 1 else v[k])     # noqa: E731  (spring quantities are shared on grids)
+
+    def collocation(k):
+        F2t0 = float(spring.compression_load(mech.spring, t0s[k])) * t0s[k]
+        return (f"collocation unresolved: |(18)| between the nodes = {float(spine_residual[k]):.3g} N m > "
+                f"{SPINE_RTOL * F2t0:.3g} N m (raise elastica.nodes, now {mech.elastica_nodes})")
+    for k in explain:
+        xk, t0k = float(at(x, k)), float(t0s[k])
+        margin = (2 * math.pi / xk) ** 2
+        near = f"near the buckling limit (x = {xk:.9g}, critical load margin F2_cr / F2 = {margin:.9g})"
+        c = code[k]
+        if c == CODE["buckled"]:
+            why = (f"x = sqrt(F2 / beta) t0 = {xk:.9g} >= 2 pi: F2 = {float(spring.compression_load(mech.spring, t0k)):.6g}"
+                   f" N reaches the critical load {spring.critical_load(mech.spring, t0k):.6g} N")
+        elif c == CODE["singular"] and not unbalanced[k]:
+            why = f"{near}: the end conditions (21)-(22) are too ill-conditioned for the numbers to hold"
+        elif c == CODE["singular"]:
+            why = (f"balance residual {residual[k]:.3g} > {float(at(tol, k)):.3g} "
+                   f"(RESIDUAL_RTOL x max(F2 + m g, max |T_i|))") + (f", {near}" if warn[k] else "")
+        elif off_branch[k]:
+            why = f"off the physical branch: s0 = {s0[k]:.6g} m < 0 at theta_p = {math.degrees(tp[k]):.6g} deg"
+        elif unresolved[k]:
+            why = collocation(k)
+        elif c == code_in[k] and out[k]:
+            continue                                   # the solver's own message (IPOPT status)
+        elif c == CODE["no_equilibrium"] and model == "linear" and inplane_residual is not None:
+            why = f"no real root of (25): discriminant {float(inplane_residual[k]):.6g} < 0"
+        elif c == CODE["failed"] and model == "elastica" and inplane_residual is not None:
+            key_tol = RESIDUAL_RTOL * 100 * float(_load_scale(mech, t0k, ms[k]))
+            F2t0 = float(spring.compression_load(mech.spring, t0k)) * t0k
+            if not float(inplane_residual[k]) <= key_tol:
+                why = (f"Newton lost the branch, also after continuation in theta_p from the straight spring: "
+                       f"in-plane equation residual {float(inplane_residual[k]):.3g} N > {key_tol:.3g} N")
+            elif not float(spine_residual[k]) <= SPINE_RTOL * F2t0:
+                why = collocation(k)
+            else:
+                why = f"off the physical branch: s0 = {s0[k]:.6g} m < 0 at theta_p = {math.degrees(tp[k]):.6g} deg"
+        elif warn[k]:
+            why = near
+        else:
+            why = out[k] or STATUSES[c]
+        out[k] = why
+    return tuple(out)

@@ -180,7 +180,11 @@ def files(v: Validation, mech: Mechanism) -> dict:
                                  "elastica (a*, b*) [m]", "elastica value [N]", "change %", "status"], d_rows), "",
                  "## Workspace verdicts under the two spine models", "",
                  "The prototype (limits [0, ∞)) and the prototype with tension limits [2, 21] N, 72 × 30 grid "
-                 "with the continuous search; min/max are the continuous extremes.", "",
+                 "with the continuous search; min/max are the continuous extremes. Verdict *certified*: the "
+                 "grid's verdict proven over the continuous domain by interval branch and bound (linear spine "
+                 "only); *grid + local search*: not proven, the local search found nothing that overturns it "
+                 "(the elastica's tensions come from a collocated BVP, which the interval tool does not bound); "
+                 "*grid only*: a continuous point crosses a limit the grid respects.", "",
                  markdown_table(["case", "model", "feasible poses", "fraction", "min T [N]", "max T [N]", "verdict"],
                                 w_rows), ""]
     ts, tp, E = v.error_map["theta_s"], v.error_map["theta_p"], v.error_map["tension_error"]

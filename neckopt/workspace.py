@@ -5,11 +5,22 @@ equilibrium exists and every tension lies in [tension_min, tension_max].
 
 Per pose and cable the extremes of T_i over the box come from a 3 x 3 box grid evaluated in batch
 and polished by IPOPT (one separable NLP for all poses, built once per run). Beyond the grid,
-a local IPOPT search over the continuous (theta_s, theta_p, m, h) domain starts from the grid's
-worst poses and reports the true extreme tensions.
+a local search over the continuous (theta_s, theta_p, m, h) domain starts from the grid's worst
+poses; on the linear spine an interval branch and bound (certify.py) proves the grid's verdict on
+the tension limits over the whole continuous domain, or finds a point that overturns it.
+
+Any other layout, the rod, or a distribution other than the paper's planar one (SPEC 5) is the
+general path: every pose of the grid at every point of the 3 x 3 box grid is solved in one batched
+solve_poses call (the extremes over the payload set are those of the box grid, not polished by an
+NLP), on the orbit representatives of the layout's symmetry (layout_symmetries) when the grid's
+theta_s set is invariant under it; there is no continuous search and no certificate. Both paths
+report `feasible_any` beside `feasible`: some tension distribution within the limits exists for
+every payload of the box grid (SPEC 5's existence criterion: witnessed by the chosen distribution
+where it keeps the limits, elsewhere decided by min-norm with the limits).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -19,10 +30,11 @@ import casadi as ca
 import numpy as np
 
 from .config import Limits, Mechanism, Payload
-from . import formulation
+from . import certify, formulation
+from .distribution import check_distribution
 from .problem import nlp_solver, solver_iterations, solver_status
 from .result import Solutions
-from .statics import BATCH_METHOD, solve_grid, solve_poses
+from .statics import BATCH_METHOD, solve_grid, solve_poses, uses_general
 
 _QUIET_IPOPT = {"ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 100,
                 "ipopt.bound_relax_factor": 0.0}
@@ -48,15 +60,15 @@ def grid_angles(ns: int, np_: int, theta_p_max: float) -> tuple[np.ndarray, np.n
 class Extreme:
     """An extreme cable tension and where it occurs."""
     tension: float
-    cable: int            # 1..4
+    cable: int            # 1..N; 0 where there is no extreme (no pose has an equilibrium)
     theta_s: float
     theta_p: float
     mass: float
     com_height: float
-    source: str           # "grid" or "continuous"
+    source: str           # "grid", "continuous" (local search) or "branch and bound" (a counterexample)
 
     def to_dict(self) -> dict:
-        return {"tension": self.tension, "cable": self.cable, "theta_s": self.theta_s,
+        return {"tension": self.tension, "cable": self.cable or None, "theta_s": self.theta_s,
                 "theta_p": self.theta_p, "theta_s_deg": math.degrees(self.theta_s),
                 "theta_p_deg": math.degrees(self.theta_p), "mass": self.mass,
                 "com_height": self.com_height, "source": self.source}
@@ -70,14 +82,25 @@ class WorkspaceResult:
     theta_p: np.ndarray          # NP
     t0: float
     nominal: Solutions           # NS*NP poses, theta_s fastest
-    low: np.ndarray              # N x 4: min of T_i over the payload set
-    high: np.ndarray             # N x 4: max of T_i over the payload set
+    low: np.ndarray              # poses x cables: min of T_i over the payload set
+    high: np.ndarray             # poses x cables: max of T_i over the payload set
     equilibrium: np.ndarray      # N: the equilibrium exists for every payload checked
     grid_min: Extreme
     grid_max: Extreme
     continuous_min: Extreme
     continuous_max: Extreme
     stats: dict = field(default_factory=dict)
+    certificate: dict = field(default_factory=dict)   # see _certificate
+    distribution: str = "planar"
+    #: N: some distribution keeps every tension within the limits at every payload of the box grid
+    #: (SPEC 5's existence criterion); None where it cannot be decided (the planar-only elastica).
+    feasible_any: np.ndarray | None = None
+    feasible_any_reason: str = ""
+    #: name -> (N signed values of the largest |s_perp| or |twist| over the payload set, N x 2 payload).
+    parasitic: dict = field(default_factory=dict)
+    symmetry: dict = field(default_factory=dict)
+    #: Whether the continuous local search ran (the paper's planar path only).
+    searched: bool = True
 
     @property
     def feasible(self) -> np.ndarray:
@@ -89,7 +112,7 @@ class WorkspaceResult:
 
     @property
     def margins(self) -> np.ndarray:
-        """N x 4 signed distance of each cable's tension range to the nearer limit, N."""
+        """poses x cables: signed distance of each tension range to the nearer limit, N."""
         lim = self.mechanism.limits
         m = self.low - lim.tension_min
         if lim.tension_max is not None:
@@ -98,15 +121,24 @@ class WorkspaceResult:
 
     @property
     def margin(self) -> np.ndarray:
-        return np.nanmin(self.margins, axis=1)
+        """Per pose the least margin of its cables, NaN where no equilibrium was found."""
+        m = self.margins
+        least = np.where(np.isnan(m), np.inf, m).min(axis=1)
+        return np.where(np.isnan(m).all(axis=1), np.nan, least)
 
     @property
     def limiting_cable(self) -> np.ndarray:
-        return np.nanargmin(np.where(np.isnan(self.margins), np.inf, self.margins), axis=1) + 1
+        """Per pose the cable (1..N) with the least margin; 0 where no equilibrium was found."""
+        m = self.margins
+        cable = np.argmin(np.where(np.isnan(m), np.inf, m), axis=1) + 1
+        return np.where(np.isnan(m).all(axis=1), 0, cable)
 
     @property
-    def certified(self) -> bool:
-        """The continuous extremes do not overturn the grid's verdict on the tension limits."""
+    def confirmed_by_local_search(self) -> bool:
+        """The local search's continuous extremes do not overturn the grid's verdict on the limits
+        (a search from a few grid poses, not a proof). False where no search ran."""
+        if not self.searched:
+            return False
         lim = self.mechanism.limits
         upper = np.inf if lim.tension_max is None else lim.tension_max
         grid_ok_low = self.grid_min.tension >= lim.tension_min
@@ -115,15 +147,37 @@ class WorkspaceResult:
         cont_ok_high = self.continuous_max.tension <= upper
         return grid_ok_low == cont_ok_low and grid_ok_high == cont_ok_high
 
+    @property
+    def certified(self) -> bool:
+        """The grid's verdict on the tension limits (and on the equilibrium) is proven for the whole
+        continuous domain by interval branch and bound (linear spine only)."""
+        return bool(self.certificate.get("proved", False))
+
+    @property
+    def verdict(self) -> str:
+        if not self.equilibrium.any():
+            return "no pose has an equilibrium"
+        if not self.searched:
+            return "grid only"
+        if self.certified:
+            return "certified"
+        if self.certificate.get("counterexample") is not None or not self.confirmed_by_local_search:
+            return "grid only"
+        return "grid + local search"
+
     def summary(self) -> dict:
         feas = self.feasible
-        k = int(np.nanargmin(np.where(self.equilibrium, self.margin, -np.inf)))
+        any_eq = bool(self.equilibrium.any())
+        margin = self.margin
+        # The worst pose: one without equilibrium if there is any, else the least margin.
+        k = int(np.argmin(np.where(self.equilibrium, np.where(np.isnan(margin), np.inf, margin), -np.inf)))
+        cable = int(self.limiting_cable[k]) or None          # None: no equilibrium, no limiting cable
         worst = {"theta_s": float(self.nominal.theta_s[k]), "theta_p": float(self.nominal.theta_p[k]),
                  "theta_s_deg": math.degrees(self.nominal.theta_s[k]),
                  "theta_p_deg": math.degrees(self.nominal.theta_p[k]),
-                 "cable": int(self.limiting_cable[k]), "margin": float(self.margin[k]),
-                 "equilibrium": bool(self.equilibrium[k])}
-        cables, counts = np.unique(self.limiting_cable[~feas], return_counts=True)
+                 "cable": cable, "margin": float(margin[k]), "equilibrium": bool(self.equilibrium[k])}
+        lim_cables = self.limiting_cable[~feas & self.equilibrium]
+        cables, counts = np.unique(lim_cables, return_counts=True)
         m = self.mechanism
         return {
             "config": m.name, "config_hash": m.digest, "model": self.model,
@@ -137,21 +191,48 @@ class WorkspaceResult:
             "min_tension": self.grid_min.tension, "max_tension": self.grid_max.tension,
             "min_tension_at": self.grid_min.to_dict(), "max_tension_at": self.grid_max.to_dict(),
             "worst_pose": worst,
-            "limiting_cable": int(self.limiting_cable[k]),
+            "limiting_cable": cable,
             "limiting_cables_of_infeasible": {int(c): int(n) for c, n in zip(cables, counts)},
-            "min_margin": float(np.nanmin(self.margin)),
+            "min_margin": float(np.min(margin, where=~np.isnan(margin), initial=np.inf)) if any_eq else float("nan"),
             "continuous": {"min_tension": self.continuous_min.to_dict(),
                            "max_tension": self.continuous_max.to_dict()},
             "continuous_min_tension": self.continuous_min.tension,
             "continuous_max_tension": self.continuous_max.tension,
-            "certified": bool(self.certified),
-            "verdict": "certified" if self.certified else "grid only",
+            "certified": self.certified,
+            "certificate": self.certificate,
+            "confirmed_by_local_search": bool(self.confirmed_by_local_search) if any_eq else False,
+            "verdict": self.verdict,
             "stats": self.stats,
+            "distribution": self.distribution,
+            "feasible_any": None if self.feasible_any is None else int(self.feasible_any.sum()),
+            "fraction_any": None if self.feasible_any is None else float(self.feasible_any.mean()),
+            "feasible_any_reason": self.feasible_any_reason or None,
+            **self._parasitic_summary(),
+            "symmetry": self.symmetry,
         }
+
+    def _parasitic_summary(self) -> dict:
+        """The largest |s_perp| and |twist| over the grid and the payload set, and where."""
+        out = {}
+        for name, (values, at) in self.parasitic.items():
+            mag = np.abs(values)
+            if np.isnan(mag).all():
+                out[name] = None
+                continue
+            k = int(np.nanargmax(mag))
+            out[name] = {"value": float(values[k]), "abs": float(mag[k]), "theta_s": float(self.nominal.theta_s[k]),
+                         "theta_p": float(self.nominal.theta_p[k]),
+                         "theta_s_deg": math.degrees(self.nominal.theta_s[k]),
+                         "theta_p_deg": math.degrees(self.nominal.theta_p[k]),
+                         "mass": float(at[k, 0]), "com_height": float(at[k, 1])}
+        return {"max_abs_s_perp": None if out.get("s_perp") is None else out["s_perp"]["abs"],
+                "max_abs_twist": None if out.get("twist") is None else out["twist"]["abs"],
+                "parasitic": out}
 
 
 def _box_candidates(mech: Mechanism) -> np.ndarray:
-    """Payload points checked in batch: the box's 3 x 3 grid (corners, edge midpoints, centre)."""
+    """Payload points checked in batch: the box's 3 x 3 grid (corners, edge midpoints, centre),
+    the nominal payload (each range's lower end) first."""
     (m0, m1), (h0, h1) = mech.payload.mass, mech.payload.com_height
     ms = np.unique([m0, (m0 + m1) / 2, m1])
     hs = np.unique([h0, (h0 + h1) / 2, h1])
@@ -218,11 +299,51 @@ def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float):
 
 
 def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: float | None = None,
-            t0: float | None = None, model: str = "linear", progress=None) -> WorkspaceResult:
-    """Wrench-feasibility of the grid, extremes over the payload set, continuous worst cases."""
-    t_start = time.perf_counter()
+            t0: float | None = None, model: str = "linear", distribution: str | None = None,
+            progress=None) -> WorkspaceResult:
+    """Wrench-feasibility of the grid and the extremes over the payload set.
+
+    Parameters
+    ----------
+    mech : the mechanism; its payload box and tension limits define feasibility.
+    grid : (NS, NP), SPEC 4's grid.
+    theta_p_max, t0 : rad, m (default: the config's).
+    model : "linear", "elastica" or "rod".
+    distribution : None (the layout's default), "planar", "min-norm" or "centered" (SPEC 5).
+        The paper's layout with the planar distribution (linear or elastica) is SPEC 4's path with
+        the payload NLP, continuous search and certificate; anything else is the general path
+        (module docstring). InputError where the distribution cannot be used.
+    """
     theta_p_max = mech.theta_p_max if theta_p_max is None else theta_p_max
     t0 = mech.t0 if t0 is None else t0
+    if uses_general(mech, model, distribution):
+        return _analyse_general(mech, grid, theta_p_max, t0, model, distribution, progress)
+    ws = _analyse_paper(mech, grid, theta_p_max, t0, model, progress)
+    if model == "elastica":
+        symmetries = layout_symmetries(mech)
+        return dataclasses.replace(ws, symmetry={"group": [g.to_dict() for g in symmetries],
+                                                 "order": len(symmetries), "grid_reduction": None},
+                                   feasible_any_reason="the elastica is planar: no other distribution "
+                                                       "to compare (use the linear spine or the rod)")
+    ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
+    t_any = time.perf_counter()
+    cands = _box_candidates(mech)
+    plan = _plan(mech, ts_1d, tp_1d, cands)
+    feasible_any = plan.feasible_any(mech, t0, model, plan.solve(mech, t0, model, "planar"))
+    feasible_any = feasible_any.reshape(len(cands), -1).all(axis=0)
+    stats = {**ws.stats, "feasible_any_seconds": round(time.perf_counter() - t_any, 3)}
+    # The planar grid itself is solved in full (closed form or Newton per theta_p): the reduction
+    # is that of the solves behind feasible_any.
+    symmetry = {**plan.record, "grid_reduction": {**plan.record["grid_reduction"], "applies_to": "feasible_any"}}
+    return dataclasses.replace(ws, feasible_any=feasible_any, symmetry=symmetry, stats=stats,
+                               feasible_any_reason="the planar distribution where it keeps the limits, "
+                                                   "elsewhere min-norm with the tension limits, at each point "
+                                                   "of the payload box grid")
+
+
+def _analyse_paper(mech, grid, theta_p_max, t0, model, progress) -> WorkspaceResult:
+    """SPEC 4 on the paper's layout with the planar distribution."""
+    t_start = time.perf_counter()
     method = BATCH_METHOD[model]
     ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
     TP, TS = np.meshgrid(tp_1d, ts_1d, indexing="ij")
@@ -267,11 +388,277 @@ def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: f
     dts, dtp = 2 * np.pi / grid[0], theta_p_max / grid[1]
     cont_min, st_cmin = _continuous(mech, model, t0, low, low_at, ts, tp, dts, dtp, theta_p_max, +1.0, grid_min)
     cont_max, st_cmax = _continuous(mech, model, t0, high, high_at, ts, tp, dts, dtp, theta_p_max, -1.0, grid_max)
+    cert, cont_min, cont_max = _certificate(mech, model, t0, theta_p_max, equilibrium, grid_min, grid_max,
+                                            cont_min, cont_max)
     stage()
     stats = {"seconds": round(time.perf_counter() - t_start, 3), "method": method,
              "continuous_ipopt_status": sorted(set(st_cmin + st_cmax)), **payload_stats}
+    zeros = np.where(nominal.success, 0.0, np.nan)          # Assumption 1: no out-of-plane motion
+    parasitic = {k: (zeros, np.broadcast_to(cands[0], (len(ts), 2))) for k in PARASITIC}
     return WorkspaceResult(mech, model, ts_1d, tp_1d, t0, nominal, low, high, equilibrium,
-                           grid_min, grid_max, cont_min, cont_max, stats)
+                           grid_min, grid_max, cont_min, cont_max, stats, cert, parasitic=parasitic)
+
+
+#: The parasitic motion the workspace summary reports (largest magnitude and where).
+PARASITIC = ("s_perp", "twist")
+
+
+def _analyse_general(mech, grid, theta_p_max, t0, model, distribution, progress) -> WorkspaceResult:
+    """The general path (module docstring): every (pose, payload point) in one batched solve."""
+    t_start = time.perf_counter()
+    chosen = check_distribution(mech, distribution, model)
+    stage = _stage(progress, 3)
+    ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
+    cands = _box_candidates(mech)
+    C, K, N = len(cands), len(ts_1d) * len(tp_1d), mech.n_cables
+    # One solve of every (payload point, pose). The box grid's first point is the nominal payload
+    # (each range's lower end).
+    plan = _plan(mech, ts_1d, tp_1d, cands)
+    reduced = plan.solve(mech, t0, model, chosen)
+    cand = plan.expand(reduced)
+    nominal = _take(cand, np.arange(K))
+    stage()
+    T = cand.tensions.reshape(C, K, N)
+    equilibrium = cand.success.reshape(C, K).all(axis=0)
+    with np.errstate(invalid="ignore"):
+        lo_i = np.argmin(np.where(np.isnan(T), np.inf, T), axis=0)          # K x N
+        hi_i = np.argmax(np.where(np.isnan(T), -np.inf, T), axis=0)
+    low = np.where(equilibrium[:, None], np.take_along_axis(T, lo_i[None], 0)[0], np.nan)
+    high = np.where(equilibrium[:, None], np.take_along_axis(T, hi_i[None], 0)[0], np.nan)
+    low_at, high_at = cands[lo_i], cands[hi_i]
+    ts, tp = nominal.theta_s, nominal.theta_p
+    grid_min = _grid_extreme(low, low_at, ts, tp, np.nanargmin, "grid")
+    grid_max = _grid_extreme(high, high_at, ts, tp, np.nanargmax, "grid")
+    parasitic = {}
+    for name in PARASITIC:
+        V = cand.out_of_plane(name).reshape(C, K)
+        j = np.argmax(np.where(np.isnan(V), -1.0, np.abs(V)), axis=0)
+        parasitic[name] = (V[j, np.arange(K)], cands[j])
+    stage()
+    if N > 3 and chosen != "min-norm":
+        feasible_any = plan.feasible_any(mech, t0, model, reduced).reshape(C, K).all(axis=0)
+        how = ("the chosen distribution where it keeps the limits, elsewhere min-norm with the tension limits, "
+               "at each point of the payload box grid")
+    else:
+        feasible_any = cand.feasible.reshape(C, K).all(axis=0)
+        how = ("three cables: the distribution is unique" if N == 3 else
+               "min-norm applies the tension limits: its verdict is the existence criterion")
+    stage()
+    reason = (f"no continuous search or certificate for the general model (SPEC 5: {N} cables, model {model}, "
+              f"distribution {chosen}): the verdict rests on the grid and the payload box grid")
+    cert = {**_no_certificate(mech, theta_p_max), "reason": reason}
+    stats = {"seconds": round(time.perf_counter() - t_start, 3), "method": "newton", "distribution": chosen,
+             "payload_points": int(C), "payload_extremes": "3 x 3 box grid, not polished by an NLP",
+             "solved_poses": len(reduced)}
+    return WorkspaceResult(mech, model, ts_1d, tp_1d, t0, nominal, low, high, equilibrium, grid_min, grid_max,
+                           grid_min, grid_max, stats, cert, distribution=chosen, feasible_any=feasible_any,
+                           feasible_any_reason=how, parasitic=parasitic, symmetry=plan.record, searched=False)
+
+
+def _no_certificate(mech, theta_p_max) -> dict:
+    domain = {"theta_s": [0.0, 2 * math.pi], "theta_p": [certify.theta_p_floor(theta_p_max), theta_p_max],
+              "mass": list(mech.payload.mass), "com_height": list(mech.payload.com_height)}
+    return {"proved": False, "boxes": 0, "margin_lower": None, "margin_upper": None, "lower_bound": None,
+            "upper_bound": None, "seconds": 0.0, "domain": domain, "counterexample": None}
+
+
+# --- the layout's symmetry ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Symmetry:
+    """An isometry of the layout about the spine's axis that maps the base anchors and the platform
+    anchors onto themselves, cable i's onto cable perm[i]'s (0-based).
+
+    A pose solved at theta_s is the pose at `theta_s_map(theta_s)` with the tensions and lengths
+    permuted (T'[perm[i]] = T[i]); under a mirror s_perp, twist, F_perp, M_perp and M_z change sign.
+    """
+    kind: str               # "rotation" (by `angle`) or "mirror" (about the line at `angle`)
+    angle: float            # rad
+    perm: tuple[int, ...]
+
+    def theta_s_map(self, theta_s):
+        mapped = theta_s + self.angle if self.kind == "rotation" else 2 * self.angle - theta_s
+        return np.mod(mapped, 2 * np.pi)
+
+    @property
+    def sign(self) -> float:
+        """The factor of the out-of-plane quantities."""
+        return 1.0 if self.kind == "rotation" else -1.0
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "angle_deg": round(math.degrees(self.angle), 9),
+                "cables": [i + 1 for i in self.perm]}
+
+
+def _matrix(kind: str, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    if kind == "rotation":
+        return np.array([[c, -s], [s, c]])
+    c2, s2 = math.cos(2 * angle), math.sin(2 * angle)
+    return np.array([[c2, s2], [s2, -c2]])
+
+
+def _matching(X: np.ndarray, Y: np.ndarray, tol: float) -> tuple[int, ...] | None:
+    """perm with X[:, i] = Y[:, perm[i]] to tol, or None."""
+    d = np.linalg.norm(X[:, :, None] - Y[:, None, :], axis=0)
+    perm = d.argmin(axis=1)
+    ok = (d[np.arange(X.shape[1]), perm] <= tol).all() and len(set(perm.tolist())) == X.shape[1]
+    return tuple(int(j) for j in perm) if ok else None
+
+
+def layout_symmetries(mech: Mechanism, tol: float = 1e-9) -> tuple[Symmetry, ...]:
+    """The layout's symmetry group (the identity first): rotations by the angles between base
+    anchors and mirrors about the lines that bisect them (or run through one), kept where the same
+    cable permutation maps the base anchors onto themselves and the platform anchors onto
+    themselves (positions to tol times the largest radius). Gravity, the payload on the axis and
+    the round spring are invariant under all of them."""
+    A, B = mech.base_anchors()[:2], mech.platform_anchors()[:2]
+    scale = tol * max(np.abs(A).max(), np.abs(B).max())
+    angles = np.arctan2(A[1], A[0])
+    out = []
+    for kind, candidates in (("rotation", np.mod(angles - angles[0], 2 * np.pi)),
+                             ("mirror", np.mod((angles + angles[0]) / 2, np.pi))):
+        for angle in candidates:
+            M = _matrix(kind, float(angle))
+            perm = _matching(M @ A, A, scale)
+            if perm is not None and _matching(M @ B, B, scale) == perm:
+                out.append(Symmetry(kind, float(angle), perm))
+    return tuple(out)
+
+
+def _grid_orbits(symmetries, ns: int):
+    """Orbits of the theta_s grid 2 pi k / NS under the symmetries that map the grid onto itself:
+    (representative index per k, the symmetry that carries it to k, the symmetries used)."""
+    def index(g, k):
+        x = g.theta_s_map(2 * np.pi * k / ns) * ns / (2 * np.pi)
+        return int(round(x)) % ns if abs(x - round(x)) < 1e-6 else None
+    used = [g for g in symmetries if index(g, 0) is not None]
+    rep, via = np.full(ns, -1), [None] * ns
+    for k in range(ns):
+        if rep[k] >= 0:
+            continue
+        for g in used:                        # the identity first: k represents itself
+            kk = index(g, k)
+            if rep[kk] < 0:
+                rep[kk], via[kk] = k, g
+    return rep, via, used
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Every payload point (P) x the grid (theta_s fastest, then theta_p; P*K full poses), to be
+    solved at the theta_s orbit representatives only (`theta_s`, `theta_p`, `mass`, `com_height`:
+    the reduced poses) and mapped back by the layout's symmetry (`expand`)."""
+    theta_s: np.ndarray
+    theta_p: np.ndarray
+    mass: np.ndarray
+    com_height: np.ndarray
+    rows: np.ndarray            # P*K: the reduced pose of each full pose
+    perm: np.ndarray            # P*K x N: T_full[:, j] = T_reduced[rows, perm[:, j]]
+    sign: np.ndarray            # P*K: -1 where a mirror maps it (out-of-plane quantities)
+    full_theta_s: np.ndarray    # P*K
+    record: dict                # the summary's `symmetry`
+
+    def solve(self, mech, t0, model, distribution, where=None) -> Solutions:
+        """solve_poses at the reduced poses (or the subset `where` of them)."""
+        at = slice(None) if where is None else where
+        return solve_poses(mech, self.theta_s[at], self.theta_p[at], t0, model=model, mass=self.mass[at],
+                           com_height=self.com_height[at], distribution=distribution)
+
+    def expand(self, sols: Solutions) -> Solutions:
+        return _take(sols, self.rows, self.perm, self.sign, self.full_theta_s)
+
+    def feasible_any(self, mech, t0, model, first: Solutions) -> np.ndarray:
+        """P*K: some distribution keeps the tensions in the limits. Where `first` (solved at the
+        reduced poses by any distribution) does, that is its proof; elsewhere min-norm with the
+        limits decides."""
+        ok = first.feasible.copy()
+        need = np.flatnonzero(~ok)
+        if len(need):
+            ok[need] = self.solve(mech, t0, model, "min-norm", need).feasible
+        return ok[self.rows]
+
+
+def _plan(mech, ts_1d, tp_1d, payloads) -> _Plan:
+    ns, npp, P = len(ts_1d), len(tp_1d), len(payloads)
+    symmetries = layout_symmetries(mech)
+    rep, via, used = _grid_orbits(symmetries, ns)
+    reps = np.unique(rep)
+    nr = len(reps)
+    n_r = nr * npp
+    # Full pose (p, j, k) comes from reduced pose (p, j, position of rep[k]) through via[k].
+    pos = np.searchsorted(reps, rep)
+    p, j, k = (a.ravel() for a in np.meshgrid(np.arange(P), np.arange(npp), np.arange(ns), indexing="ij"))
+    inverse = np.array([np.argsort(g.perm) for g in via])
+    sign = np.array([g.sign for g in via])
+    record = {"group": [g.to_dict() for g in symmetries], "order": len(symmetries),
+              "grid_reduction": {"symmetries_used": len(used), "solved_theta_s": int(nr), "of_theta_s": int(ns),
+                                 "applies_to": "every solve"}}
+    return _Plan(np.tile(ts_1d[reps], npp * P), np.tile(np.repeat(tp_1d, nr), P),
+                 np.repeat(payloads[:, 0], n_r), np.repeat(payloads[:, 1], n_r),
+                 (p * npp + j) * nr + pos[k], inverse[k], sign[k], np.tile(ts_1d, P * npp), record)
+
+
+def _take(sols: Solutions, rows, perm=None, sign=None, theta_s=None) -> Solutions:
+    """The poses `rows` of sols; with a symmetry map: cables permuted (perm: K x N, T[:, j] from
+    column perm[:, j]), out-of-plane quantities times sign, theta_s replaced."""
+    rows = np.asarray(rows)
+    changes = {}
+    for f in dataclasses.fields(Solutions):
+        v = getattr(sols, f.name)
+        if isinstance(v, np.ndarray):
+            v = v[rows]
+            if perm is not None and v.ndim == 2:
+                v = np.take_along_axis(v, perm, axis=1)
+            if sign is not None and f.name in OUT_OF_PLANE:
+                v = v * sign
+            changes[f.name] = v
+    changes["messages"] = tuple(sols.messages[i] for i in rows) if sols.messages else ()
+    if theta_s is not None:
+        changes["theta_s"] = np.asarray(theta_s, dtype=float)
+    return dataclasses.replace(sols, **changes)
+
+
+#: Solutions' out-of-plane fields (SPEC 5), odd under a mirror.
+OUT_OF_PLANE = ("s_perp", "twist", "F_perp", "M_perp", "M_z")
+
+
+def _certificate(mech, model, t0, theta_p_max, equilibrium, grid_min, grid_max, cont_min, cont_max):
+    """Prove the grid's verdict over theta_s in [0, 2 pi], theta_p in [theta_p_floor, theta_p_max] and
+    the payload box: each tension limit the grid respects holds everywhere, and if every grid pose
+    has an equilibrium so does every point (disc of (25) >= 0, s0 >= 0). A limit the grid violates
+    is witnessed by its grid pose. A counterexample of the branch and bound replaces the local
+    search's extreme when it is worse. Returns (certificate dict, continuous min, continuous max)."""
+    lim = mech.limits
+    cert = _no_certificate(mech, theta_p_max)
+    domain = cert["domain"]
+    if model != "linear":
+        # The interval tool bounds the closed form (23)-(25) of the paper's layout only; the
+        # elastica's tensions come from a collocated BVP solved by Newton or inside NLPs.
+        return {**cert, "reason": f"no certificate for the {model}: its tensions have no closed form"}, cont_min, cont_max
+    if not equilibrium.any():
+        return {**cert, "reason": "no pose of the grid has an equilibrium"}, cont_min, cont_max
+    need_low = bool(grid_min.tension >= lim.tension_min)
+    need_high = lim.tension_max is not None and bool(grid_max.tension <= lim.tension_max)
+    proof = certify.certify_linear(mech, t0, tuple(domain["theta_p"]),
+                                   tension_min=lim.tension_min if need_low else None,
+                                   tension_max=lim.tension_max if need_high else None,
+                                   equilibrium=bool(equilibrium.all()))
+    cert.update(proved=proof.proved, boxes=proof.boxes, seconds=proof.seconds, reason=proof.reason,
+                lower_bound=proof.lower, upper_bound=proof.upper,
+                margin_lower=proof.lower - lim.tension_min,
+                margin_upper=None if lim.tension_max is None else lim.tension_max - proof.upper)
+    if proof.counterexample is not None:
+        (ts_, tp_, m_, h_), i, value = proof.counterexample
+        cert["counterexample"] = {"theta_s": ts_, "theta_p": tp_, "mass": m_, "com_height": h_,
+                                  "output": ["T1", "T2", "T3", "T4", "disc", "s0"][i], "value": value}
+        if i < 4:
+            found = Extreme(value, i + 1, ts_, tp_, m_, h_, "branch and bound")
+            if value < cont_min.tension:
+                cont_min = found
+            if value > cont_max.tension:
+                cont_max = found
+    return cert, cont_min, cont_max
 
 
 def _stage(progress, total):
@@ -297,6 +684,8 @@ def _tension_at(mech, model, ts, tp, t0, at):
 
 
 def _grid_extreme(values, at, ts, tp, pick, source) -> Extreme:
+    if np.isnan(values).all():            # no pose has an equilibrium: no extreme to name
+        return Extreme(math.nan, 0, math.nan, math.nan, math.nan, math.nan, source)
     k, i = np.unravel_index(pick(values), values.shape)
     return Extreme(float(values[k, i]), int(i) + 1, float(ts[k]), float(tp[k]),
                    float(at[k, i, 0]), float(at[k, i, 1]), source)
@@ -315,7 +704,8 @@ def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, gr
         if not np.isfinite(flat[idx]):
             continue
         weights = np.eye(4)[i]
-        lbx = [ts[k] - dts, max(tp[k] - dtp, 1e-6), m0, h0]
+        # The floor keeps the bound below tp[k] even for a theta_p_max under 1e-6 rad.
+        lbx = [ts[k] - dts, max(tp[k] - dtp, certify.theta_p_floor(tp_max)), m0, h0]
         ubx = [ts[k] + dts, min(tp[k] + dtp, tp_max), m1, h1]
         zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[k], at[k, i, 0], at[k, i, 1], mech.base_radius,
                                                             mech.platform_radius, t0))).ravel()

@@ -1,5 +1,5 @@
 # Every study: the prototype's workspace and the paper's eight design cases (Tables 2 and 3),
-# the same with the elastica spine, and the elastica's validation.
+# the same with the elastica spine, the elastica's validation, and the three spine models compared.
 problem: suite
 description: All studies of the paper's prototype.
 studies:
@@ -18,3 +18,4 @@ studies:
   - design_minmax_sum_elastica.yaml
   - design_minmax_max_elastica.yaml
   - elastica_validation.yaml
+  - spine_comparison.yaml

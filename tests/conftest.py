@@ -9,6 +9,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PROTOTYPE = ROOT / "configs" / "gao2012.yaml"
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """Compiled code goes to a cache of this test session's own, not the user's."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("NECKOPT_CACHE", str(tmp_path_factory.mktemp("neckopt_cache")))
+        yield
+
+
 @pytest.fixture(scope="session")
 def mech():
     return load_config(PROTOTYPE)

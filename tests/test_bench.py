@@ -1,13 +1,16 @@
 """The benchmark and its baselines: answers agree; the command's contract. No timed assertions."""
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from neckopt import baselines, kernels
+from neckopt import baselines, bench, kernels, load_config, solve_poses
 from neckopt.cli import main
 from neckopt.statics import solve_grid
 from neckopt.workspace import grid_angles
+
+from conftest import ROOT
 
 
 def test_numpy_baseline__matches_solve_grid(mech):
@@ -17,6 +20,55 @@ def test_numpy_baseline__matches_solve_grid(mech):
     np.testing.assert_allclose(ours.tensions, T.reshape(-1, 4), rtol=1e-11)
     np.testing.assert_allclose(ours.lengths, l.reshape(-1, 4), rtol=1e-12)
     assert ours.residual.max() <= 1e-12 and r.max() <= 1e-9
+
+
+def test_lean_baseline__matches_solve_grid__with_a_payload_above_o(mech):
+    m2 = mech.replace(payload=dataclasses.replace(mech.payload, com_height=(0.03, 0.03)))
+    ts, tp = grid_angles(24, 7, m2.theta_p_max)
+    ours = solve_grid(m2, ts, tp)
+    T = baselines.linear_tensions(m2, ts, tp, m2.t0)
+    assert T.shape == (7, 24, 4)
+    np.testing.assert_allclose(ours.tensions, T.reshape(-1, 4), rtol=1e-11)
+
+
+@pytest.mark.parametrize("layout", ["tri120", "hex60"])
+def test_layout_variant__is_the_shipped_config__of_the_prototype(mech, layout):
+    shipped = load_config(ROOT / "configs" / f"{layout}.yaml")
+    ours = bench.layout_variant(mech, layout)
+    assert dataclasses.replace(ours, name=shipped.name, source=shipped.source) == shipped
+
+
+def test_root_baseline__matches_solve_poses__three_cables(mech):
+    tri = bench.layout_variant(mech, "tri120")
+    ts, tp = grid_angles(12, 4, tri.theta_p_max)
+    TS, TP = np.meshgrid(ts, tp)
+    ours = solve_poses(tri, TS.ravel(), TP.ravel())
+    T = baselines.general_root_grid(tri, ts, tp, tri.t0)
+    assert T.shape == (48, 3) and ours.success.all()
+    np.testing.assert_allclose(T, ours.tensions, rtol=1e-9)
+
+
+def test_slsqp_baseline__matches_min_norm__six_cables(mech):
+    hexa = bench.layout_variant(mech, "hex60")
+    ts, tp = grid_angles(6, 3, hexa.theta_p_max)
+    TS, TP = np.meshgrid(ts, tp)
+    ours = solve_poses(hexa, TS.ravel(), TP.ravel(), distribution="min-norm")
+    T = baselines.general_minnorm_grid(hexa, ts, tp, hexa.t0)
+    assert T.shape == (18, 6) and ours.success.all()
+    assert np.abs(T - ours.tensions).max() <= 1e-6 * np.abs(ours.tensions).max()
+
+
+def test_pose_agreement__fails__where_the_baseline_lost_a_pose(mech):
+    tri = bench.layout_variant(mech, "tri120")
+    ours = solve_poses(tri, np.radians([0.0, 30.0]), np.radians([10.0, 10.0]))
+    agree = bench._poses_agree(1e-6)
+    assert agree(ours, ours.tensions.copy())[0]
+    lost = ours.tensions.copy()
+    lost[1, 0] = np.nan
+    ok, detail = agree(ours, lost)
+    assert not ok and "baseline 1" in detail
+    off = ours.tensions * (1 + 1e-5)
+    assert not agree(ours, off)[0]
 
 
 def test_compiled_and_vm_kernels__agree(mech):
@@ -38,11 +90,26 @@ def test_bench_quick__json_contract(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert set(d) == {"machine", "workloads"}
     names = [w["name"] for w in d["workloads"]]
-    assert names == ["linear_grid", "elastica_grid", "design_average_sum", "design_minmax_max", "design_elastica"]
+    assert names == ["linear_grid", "elastica_grid", "design_average_sum", "design_minmax_max", "design_elastica",
+                     "tri_grid", "hex_minnorm_grid", "forward_trajectory"]
     for w in d["workloads"]:
-        assert {"name", "neckopt_s", "baseline_s", "ratio", "agree"} <= set(w)
+        assert {"name", "neckopt_s", "baseline_s", "ratio", "lean_baseline_s", "lean_ratio", "agree"} <= set(w)
         assert w["neckopt_s"] > 0 and w["baseline_s"] > 0
         assert w["ratio"] == pytest.approx(w["baseline_s"] / w["neckopt_s"])
         assert w["agree"], w["detail"]
+    lean = [w for w in d["workloads"] if w["lean_baseline_s"] is not None]
+    assert [w["name"] for w in lean] == ["linear_grid"]
+    assert lean[0]["lean_ratio"] == pytest.approx(lean[0]["lean_baseline_s"] / lean[0]["neckopt_s"])
+    assert "lean baseline" in lean[0]["detail"]
     assert code == 0
-    assert "| linear_grid" in out.read_text()
+    text = out.read_text()
+    assert "| linear_grid" in text and "| tri_grid" in text and "| hex_minnorm_grid" in text
+
+
+
+def test_bench__exits_2_before_computing__on_a_layout_that_is_not_the_paper_s(tmp_path, capsys):
+    out = tmp_path / "bench.md"
+    code = main(["bench", str(ROOT / "configs" / "tri120.yaml"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "tri120.yaml" in err and "four-cable layout" in err
+    assert not out.exists()

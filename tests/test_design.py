@@ -41,19 +41,40 @@ def test_average_quadrature__converged_and_matches_full_circle(mech, measure):
     assert float(v @ (w / w.sum())) == pytest.approx(fine, rel=1e-5)   # max has kinks: O(h^2) in theta_s
 
 
+def _independent_grid(mech, objective, measure, n=13):
+    """g(a, b) at the centres of an n x n partition of the design box: none of these points is
+    on the scans design() takes its start from (6 x 6, 11 x 11) or reports (41 x 41)."""
+    (a0, a1), (b0, b1) = mech.base_radius_bounds, mech.platform_radius_bounds
+    u = (np.arange(n) + 0.5) / n
+    A, B = np.meshgrid(a0 + u * (a1 - a0), b0 + u * (b1 - b0), indexing="ij")
+    if objective == "average":
+        return average_value(mech, measure, "linear", A.ravel(), B.ravel())
+    return np.array([minmax_objective(mech, measure, "linear", a, b) for a, b in zip(A.ravel(), B.ravel())])
+
+
 @pytest.mark.parametrize("objective,measure", [("average", "sum"), ("average", "max"),
                                                ("minmax", "sum"), ("minmax", "max")])
-def test_optimum__beats_a_coarse_brute_force_grid(mech, objective, measure):
+def test_optimum__beats_an_independent_brute_force_grid(mech, objective, measure):
     res = design(mech, objective, measure)
     assert res.status == "solved"
-    A, B, G = scan(mech, objective, measure, n=6)
+    G = _independent_grid(mech, objective, measure)
     assert res.value <= G.min() * (1 + 1e-9)
     lo, hi = mech.base_radius_bounds
     assert lo - 1e-12 <= res.a <= hi + 1e-12 and lo - 1e-12 <= res.b <= hi + 1e-12
     if objective == "minmax":
-        # The exchange method's z is the certified continuous maximum at its optimum.
+        # The exchange method's z is the local search's continuous maximum at its optimum, and the
+        # interval branch and bound proves the maximum is no larger (to EXCHANGE_RTOL).
         assert res.certified_max <= res.value * (1 + 1e-6)
         assert minmax_objective(mech, measure, "linear", res.a, res.b) == pytest.approx(res.value, rel=1e-6)
+        cert = res.to_dict()["max_certificate"]
+        assert res.to_dict()["max_confirmed_by"] == "interval branch and bound" and cert["proved"]
+        assert res.certified_max <= cert["upper_bound"] <= res.value * (1 + 1e-6)
+
+
+def test_minmax_elastica__max_confirmed_by_local_search_only(mech):
+    from neckopt.design import _max_certificate
+    cert = _max_certificate(mech, "max", "elastica", 0.06, 0.05, 25.0)
+    assert not cert["proved"] and "elastica" in cert["reason"]
 
 
 def test_optimum__respects_tension_limits_at_every_checked_pose(mech):

@@ -143,3 +143,62 @@ def test_far_outside_the_workspace__no_garbage_is_returned(mech):
         assert ela.status == "failed" and math.isnan(ela.tensions[0])
     fine = solve(mech.replace(elastica_nodes=40), 0.0, math.radians(70), model="elastica", method="ipopt")
     assert fine.status == "solved" and fine.s0 > 0 and fine.spine_residual <= 1e-6
+
+
+def _near_critical(mech, excess):
+    """The prototype with its rigidity `excess` (relative) above the one that buckles it at t0."""
+    from neckopt import spring
+    critical = spring.buckling_parameter(mech.spring, mech.t0) ** 2 * mech.spring.beta0 / (4 * math.pi ** 2)
+    return mech.replace(spring=mech.spring.__class__(**{**mech.spring.__dict__,
+                                                        "flexural_rigidity": critical * (1 + excess)}))
+
+
+def test_near_buckling_limit__ill_conditioned_poses_are_singular_with_a_message(mech):
+    # 1 - x/(2 pi) = 5e-8: the closed form gives tensions of ~1e7 N, which a change of the
+    # rigidity far below its printed digits would flip; not "solved".
+    s = solve(_near_critical(mech, 1e-7), 0.35, 20 * DEG)
+    assert s.status == "singular" and math.isnan(s.tensions[0])
+    assert "near the buckling limit (x = 6.28318" in s.message and "critical load margin" in s.message
+
+
+def test_near_buckling_limit__huge_tensions_never_solved_without_comment(mech):
+    from neckopt.statics import BUCKLING_DELTA_MIN, RESIDUAL_RTOL
+    from neckopt import spring
+    ts = _directions()[::4]
+    for k in range(1, 13):
+        near = _near_critical(mech, 10.0 ** -k)
+        delta = 1 - spring.buckling_parameter(near.spring, near.t0) / (2 * math.pi)
+        for method in ("closed-form", "ipopt"):
+            sols = solve_poses(near, ts, 20 * DEG, method=method)
+            solved = sols.status == "solved"
+            assert not (solved.any() and delta < BUCKLING_DELTA_MIN)
+            big = solved & (np.abs(sols.tensions).max(axis=1) > 2 * (sols.F2 + near.payload.nominal[0] * near.gravity))
+            assert all("near the buckling limit" in sols.messages[i] for i in np.flatnonzero(big))
+            # a solved pose balances relative to the forces that meet in it
+            scale = np.maximum(sols.F2, np.abs(sols.tensions).max(axis=1))
+            assert np.all(sols.residual[solved] <= RESIDUAL_RTOL * scale[solved])
+    # and where they are solved by both methods, the huge tensions agree: they are the model's answer
+    near = _near_critical(mech, 1e-4)
+    cf, ip = (solve(near, 0.35, 20 * DEG, method=m) for m in ("closed-form", "ipopt"))
+    assert cf.status == ip.status == "solved" and min(cf.tensions) < -1e3
+    np.testing.assert_allclose(ip.tensions, cf.tensions, rtol=1e-6)
+
+
+def test_unsolved_statuses__every_one_carries_its_reason(mech):
+    from neckopt.statics import solve_grid
+    weak = mech.replace(spring=mech.spring.__class__(**{**mech.spring.__dict__, "flexural_rigidity": 1e-3}))
+    cases = [
+        (solve(mech, 0.3, 20 * DEG, mass=50.0), "no_equilibrium", "no real root of (25)"),
+        (solve(mech, 0.0, math.radians(80)), "no_equilibrium", "off the physical branch: s0 = -"),
+        (solve(weak, 0.3, 10 * DEG), "buckled", ">= 2 pi"),
+        (solve(weak, 0.3, 10 * DEG, method="ipopt"), "buckled", "critical load"),
+        (solve(mech, 0.0, math.radians(80), model="elastica", method="newton"), "failed", "|(18)| between the nodes"),
+        (solve(mech, 0.0, math.radians(80), model="elastica", method="ipopt"), "failed", "raise elastica.nodes"),
+    ]
+    for sol, status, reason in cases:
+        assert sol.status == status and reason in sol.message, (sol.status, sol.message)
+    # the batched grid path fills its messages too (it used to return empty strings)
+    grid = solve_grid(mech, [0.0, 1.0], [0.1, 0.2], mass=50.0)
+    assert len(grid.messages) == 4
+    assert all(m.startswith(("no real root of (25)", "off the physical branch")) for m in grid.messages)
+    assert all(m == "" for m in solve_grid(mech, [0.0, 1.0], [0.1, 0.2]).messages)

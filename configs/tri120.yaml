@@ -1,0 +1,33 @@
+# Remark 1's three-cable neck (Gao, Xu, Zhao & Xi 2012): the layout of the James and iCub heads,
+# three cables 120 degrees apart with cable 1 on +y like the paper's A1, on the prototype's
+# spring, radii, payload, height and limits (configs/gao2012.yaml).
+# SI units throughout; each key's unit is in its comment.
+name: tri120
+gravity: 9.81                  # m/s^2
+spring:
+  free_length: 0.1016          # l0, m
+  pitch: 0.0195                # h0, m
+  shear_modulus: 81.2e9        # G, Pa
+  youngs_modulus: 196.5e9      # E, Pa
+  coil_radius: 0.02273         # r, m (mean coil radius)
+  wire_diameter: 0.00376       # d, m
+  rate: 4153                   # K, N/m
+geometry:
+  cable_angles_deg: [90, 210, 330]   # alpha_i of the base anchors A_i, degrees from +x
+  base_radius: 0.06            # a, m
+  platform_radius: 0.05        # b, m (platform anchors at the same angles)
+payload:
+  mass: 0.05                   # m, kg (scalar, or [min, max] for a payload set)
+  com_height: 0.0              # h, m above o along the platform z axis (scalar or [min, max])
+pose:
+  t0: 0.085                    # height of the platform origin o, m
+workspace:
+  theta_p_max_deg: 20          # largest bend, degrees
+limits:
+  tension_min: 0.0             # N
+  tension_max: null            # N; null = no upper limit
+design:
+  base_radius_bounds: [0.03, 0.08]      # m
+  platform_radius_bounds: [0.03, 0.08]  # m
+elastica:
+  nodes: 16                    # polynomial degree of the Chebyshev collocation of eq. (18)

@@ -1,0 +1,524 @@
+"""Inverse statics of the general mechanism (SPEC 5) over batches of poses, with the tension
+distribution of redundant layouts.
+
+For each pose q = (theta_s, theta_p, t0, m, h, a, b) the unknowns zeta of general.py meet the
+balance (1')-(2') and the spine's conditions:
+
+* N = 3: a square system, solved by Newton's method;
+* N > 3, ``min-norm``: least sum T_i^2 subject to the equations, first without the tension
+  limits by Newton's method on the KKT system [grad f + J^T lambda; g] = 0; where that solution
+  leaves [tension_min, tension_max], again with the limits, as an elastic NLP (IPOPT) whose slack
+  is zero exactly where some distribution within the limits exists (an exact penalty);
+* ``centered``: the largest smallest margin to the limits (an epigraph NLP), then the least
+  sum T_i^2 among the distributions that keep it;
+* ``planar``: F_perp = M_perp = M_z = 0. On the paper's layout that is SPEC 2 (statics.py: the
+  closed form, (12)-(13)) for the linear and elastica spines; for the rod the same in-plane
+  reduction, T_i / l_i = S + (delta/2) c_i, with F2 among the unknowns (solved here).
+
+Newton's method runs compiled over blocks of poses (kernels.py); a pose it does not converge at
+is continued in theta_p from the straight spine. NLPs run on blocks of BLOCK poses at once
+(separable, so one IPOPT call is the same as BLOCK small ones).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import cache, general, kernels, spring
+from .config import DISTRIBUTIONS, InputError, Mechanism
+from .general import REPORT, build_general
+
+#: Poses per NLP block.
+BLOCK = 16
+
+#: Newton's stopping test and the convergence test of its result: max abs of the scaled
+#: equations (order-one units: F0 = K (l0 - t0) ~ 69 N, t0).
+NEWTON_TOL = 1e-13
+CONVERGED_TOL = 1e-11
+
+#: Steps of the continuation in theta_p for poses Newton loses from its first guess.
+CONTINUATION_STEPS = 24
+
+#: Penalty of the elastic NLP per unit of scaled limit violation: larger than any multiplier of
+#: the tension limits seen (order one in scaled units), so the penalty is exact.
+ELASTIC_WEIGHT = 1e3
+
+#: Bounds of the NLPs' unknowns in scaled units: offsets within t0, the twist within 90 deg,
+#: loads and tensions within 100 times their scales. The balance has other, far-away roots
+#: (the platform turned by whole turns); these keep an NLP near the physical one.
+BOX = {"offset": 10.0, "twist": 0.5 * math.pi / 0.1, "other": 100.0}
+
+
+def default_distribution(mech: Mechanism) -> str:
+    """`planar` on the paper's layout (SPEC 2 exactly), `min-norm` elsewhere."""
+    return "planar" if mech.is_paper_layout else "min-norm"
+
+
+def check_distribution(mech: Mechanism, distribution: str | None, spine: str) -> str:
+    """The distribution to use, or InputError saying why the asked one cannot be."""
+    if spine == "elastica" and distribution in (None, "planar") and not mech.is_paper_layout:
+        ok, why = general.planar_exists(mech)
+        raise InputError(f"model 'elastica' on {mech.name}: the paper's planar graph form needs the paper's "
+                         f"four-cable layout ({why or 'planar on other layouts is not implemented'}); "
+                         "use model 'rod' or 'linear'")
+    distribution = default_distribution(mech) if distribution is None else distribution
+    if distribution not in DISTRIBUTIONS:
+        raise InputError(f"distribution {distribution!r}: expected one of {', '.join(DISTRIBUTIONS)}")
+    if distribution == "planar":
+        ok, why = general.planar_exists(mech)
+        if not ok:
+            raise InputError(f"distribution 'planar' does not exist for {mech.name}: {why}; "
+                             "use min-norm or centered")
+        if not mech.is_paper_layout:
+            raise InputError(f"distribution 'planar' on {mech.name}: implemented for the paper's "
+                             "four-cable layout only so far; use min-norm or centered")
+    if distribution == "centered" and mech.limits.tension_max is None:
+        raise InputError(f"distribution 'centered' on {mech.name}: needs limits.tension_max "
+                         "(the margin is measured to both limits)")
+    if spine == "elastica" and distribution != "planar":
+        raise InputError(f"model 'elastica' is the paper's planar graph form: it takes distribution "
+                         f"'planar' only (got {distribution!r}); use model 'rod' for 3D bending")
+    return distribution
+
+
+def _kind(gm, distribution: str) -> str:
+    return "square" if gm.n == 3 else "kkt"
+
+
+def _kkt(gm, zeta, lam, q):
+    """[grad (f + lambda^T g); g] of f = sum (T / T_scale)^2 / 2."""
+    g = gm.residual(zeta, q)
+    f = 0.5 * ca.sumsqr(zeta[gm.t_slice])
+    return ca.vertcat(ca.gradient(f + ca.dot(lam, g), zeta), g)
+
+
+def multipliers(gm, zeta, q):
+    """Least-squares multipliers at zeta: J J^T lambda = -J grad f."""
+    z = gm.sym("z", gm.nz)
+    p = gm.sym("p", len(general.Q_NAMES))
+    J = ca.jacobian(gm.residual(z, p), z)
+    grad = ca.gradient(0.5 * ca.sumsqr(z[gm.t_slice]), z)
+    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(gm.ng), J @ grad)
+    return ca.Function("multipliers", [z, p], [lam])(zeta, q)
+
+
+def newton_system(mech: Mechanism, spine: str, kind: str):
+    """(F(w, q), model) of the Newton system of one pose; w = zeta, or (zeta, lambda) for the KKT
+    (kind 'square' or 'kkt'), built once per mechanism physics."""
+    return _newton_system(general.physics(mech), spine, kind)
+
+
+@functools.lru_cache(maxsize=32)
+def _newton_system(mech: Mechanism, spine: str, kind: str):
+    gm = build_general(mech, spine)
+    zeta = gm.sym("zeta", gm.nz)
+    q = gm.sym("q", len(general.Q_NAMES))
+    if kind == "square":
+        return ca.Function(f"newton_{spine}_{kind}", [zeta, q], [gm.residual(zeta, q)], ["w", "q"], ["F"]), gm
+    lam = gm.sym("lam", gm.ng)
+    kkt = ca.Function("kkt", [zeta, lam, q], [_kkt(gm, zeta, lam, q)])
+    w = gm.sym("w", gm.nz + gm.ng)
+    return ca.Function(f"newton_{spine}_{kind}", [w, q], [kkt(w[:gm.nz], w[gm.nz:], q)], ["w", "q"], ["F"]), gm
+
+
+def _rod_start(mech: Mechanism, lin, zeta_lin, q):
+    """The rod's zeta from a linear-spine solution: same offset, twist and tensions; its loads."""
+    rm = build_general(mech, "rod")
+    z = zeta_lin * ca.DM(lin.scale)
+    F_tip, M_tip = lin.loads(zeta_lin, q)
+    zr = ca.vertcat(z[:3], F_tip[0], F_tip[1], -F_tip[2], M_tip, z[lin.t_slice])
+    return zr / ca.DM(rm.scale)
+
+
+def _start(mech: Mechanism, spine: str, kind: str, q):
+    """w0 of the Newton system: the straight-spine guess (linear), or the linear solution (rod)."""
+    F, gm = _newton_system(mech, "linear", kind)
+    w0 = gm.start(q)
+    if kind == "kkt":
+        w0 = ca.vertcat(w0, multipliers(gm, w0, q))
+    if spine == "linear":
+        return w0
+    rf = ca.rootfinder("newton_linear_start", "fast_newton", F, {"abstol": NEWTON_TOL, "max_iter": 30, "error_on_fail": False})
+    zeta_rod = _rod_start(mech, gm, rf(w0, q)[:gm.nz], q)
+    if kind == "kkt":
+        zeta_rod = ca.vertcat(zeta_rod, multipliers(build_general(mech, "rod"), zeta_rod, q))
+    return zeta_rod
+
+
+def _outputs(gm, zeta, q):
+    """One row per pose: zeta, the REPORT quantities, the scaled equation residual."""
+    rep = gm.report(zeta, q)
+    return ca.vertcat(zeta, *rep[:9], rep[9].T, rep[10].T, rep[11], rep[12],
+                      ca.mmax(ca.fabs(gm.residual(zeta, q))))
+
+
+@functools.lru_cache(maxsize=32)
+def newton_kernel(mech: Mechanism, spine: str, kind: str):
+    """q (K x 7) -> K rows of _outputs, by Newton from _start; compiled."""
+    F, gm = _newton_system(mech, spine, kind)
+    q = ca.MX.sym("q", len(general.Q_NAMES))
+    rf = ca.rootfinder(f"rf_{spine}_{kind}", "fast_newton", F, {"abstol": NEWTON_TOL, "max_iter": 40, "error_on_fail": False})
+    w = rf(_start(mech, spine, kind, q), q)
+    one = ca.Function(f"general_{spine}_{kind}", [q], [_outputs(gm, w[:gm.nz], q)])
+    return _row_kernel(f"general_{spine}_{kind}", one, large=spine == "rod")
+
+
+def _row_kernel(name: str, f: ca.Function, large: bool = False):
+    """f (one vector in, one out) over the rows of a matrix: compiled C loops, or the VM."""
+    if cache.jit_enabled():
+        try:
+            return kernels.MapLoop(name, f, 2, kernels.LARGE_FLAGS if large else kernels.FLAGS)
+        except cache.CompileError as err:
+            cache.fallback(name, err)
+    return kernels.VMMap(f)
+
+
+@functools.lru_cache(maxsize=32)
+def _continuation_rootfinder(mech: Mechanism, spine: str, kind: str):
+    F, gm = _newton_system(mech, spine, kind)
+    return ca.rootfinder(f"continue_{spine}_{kind}", "newton", F,
+                         {"abstol": NEWTON_TOL, "max_iter": 60, "error_on_fail": False}), gm
+
+
+@functools.lru_cache(maxsize=32)
+def _row_function(mech: Mechanism, spine: str):
+    gm = build_general(mech, spine)
+    zeta = gm.sym("zeta", gm.nz)
+    q = gm.sym("q", len(general.Q_NAMES))
+    return ca.Function("general_row", [zeta, q], [_outputs(gm, zeta, q)])
+
+
+@functools.lru_cache(maxsize=32)
+def _start_function(mech: Mechanism, spine: str, kind: str):
+    q = ca.MX.sym("q", len(general.Q_NAMES))
+    return ca.Function("general_start", [q], [_start(mech, spine, kind, q)])
+
+
+def _continue(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> np.ndarray:
+    """Newton continued in theta_p from the straight spine (for the poses the batch lost)."""
+    rf, gm = _continuation_rootfinder(mech, spine, kind)
+    start = _start_function(mech, spine, kind)
+    w = np.array(start(np.r_[q[0], 0.0, q[2:]])).ravel()
+    for theta_p in np.linspace(0.0, q[1], CONTINUATION_STEPS + 1)[1:]:
+        w = np.array(rf(w, np.r_[q[0], theta_p, q[2:]])).ravel()
+    return np.array(_row_function(mech, spine)(w[:gm.nz], q)).ravel()
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Solved poses as columns (K rows): zeta, the REPORT fields, the scaled equation residual."""
+    n: int
+    nz: int
+    data: np.ndarray
+
+    def field(self, name: str) -> np.ndarray:
+        i = REPORT.index(name)
+        if i < 9:
+            return self.data[:, self.nz + i]
+        base = self.nz + 9
+        if name == "T":
+            return self.data[:, base:base + self.n]
+        if name == "l":
+            return self.data[:, base + self.n:base + 2 * self.n]
+        return self.data[:, base + 2 * self.n + (i - 11)]
+
+    @property
+    def equations(self) -> np.ndarray:
+        return self.data[:, -1]
+
+    @property
+    def zeta(self) -> np.ndarray:
+        return self.data[:, :self.nz]
+
+
+def _converged(data: np.ndarray) -> np.ndarray:
+    """Rows whose numbers are finite and whose scaled equations (last column) are solved. (CasADi's
+    mmax of a NaN is -inf, so finiteness is checked on the whole row.)"""
+    return np.isfinite(data).all(axis=1) & (data[:, -1] <= CONVERGED_TOL)
+
+
+def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[Rows, np.ndarray]:
+    """Solve K poses q (K x 7) by Newton; (rows, converged mask)."""
+    mech = general.physics(mech)
+    gm = build_general(mech, spine)
+    data = newton_kernel(mech, spine, kind)(q)
+    for k in np.flatnonzero(~_converged(data)):
+        data[k] = _continue(mech, spine, kind, q[k])
+    ok = _converged(data)
+    return Rows(gm.n, gm.nz, data), ok
+
+
+# --- NLPs with the tension limits -----------------------------------------------------------------
+
+@functools.lru_cache(maxsize=16)
+def _limited_nlp(mech: Mechanism, spine: str, stage: str):
+    """An NLP over BLOCK poses; p = (q[7 x BLOCK], tmin, tmax, level[BLOCK]) scaled.
+
+    stage 'elastic':  min sum f_k + W sum s_k,  tmin - s_k <= T <= tmax + s_k, s_k >= 0
+    stage 'margin':   max sum t_k,              tmin + t_k <= T <= tmax - t_k
+    stage 'keep':     min sum f_k,              tmin + level_k <= T <= tmax - level_k
+    with f = sum (T / T_scale)^2 / 2 and every pose's equations as constraints.
+    """
+    gm = build_general(mech, spine)
+    Z = ca.MX.sym("Z", gm.nz, BLOCK)
+    extra = ca.MX.sym("e", 1, BLOCK)
+    P = ca.MX.sym("P", len(general.Q_NAMES), BLOCK)
+    lim = ca.MX.sym("lim", 2)
+    level = ca.MX.sym("level", 1, BLOCK)
+    eqs = ca.vec(gm.residual.map(BLOCK)(Z, P))
+    T = Z[gm.t_slice, :]
+    f = 0.5 * ca.sumsqr(T)
+    ones = ca.DM.ones(gm.n, 1)
+    if stage == "elastic":
+        obj = f + ELASTIC_WEIGHT * ca.sum2(extra)
+        low, high = T - lim[0] + ones @ extra, lim[1] + ones @ extra - T
+    elif stage == "margin":
+        obj = -ca.sum2(extra)
+        low, high = T - lim[0] - ones @ extra, lim[1] - ones @ extra - T
+    else:
+        obj = f
+        low, high = T - lim[0] - ones @ level, lim[1] - ones @ level - T
+    g = ca.vertcat(eqs, ca.vec(low), ca.vec(high))
+    x = ca.vertcat(ca.vec(Z), ca.vec(extra))
+    p = ca.vertcat(ca.vec(P), lim, ca.vec(level))
+    from .problem import nlp_solver
+    solver = nlp_solver(f"limited_{spine}_{stage}", {"x": x, "p": p, "f": obj, "g": g}, "ipopt",
+                        {"ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300,
+                         "ipopt.mu_strategy": "adaptive"},
+                        # Compiling the rod's NLP (second derivatives through its integration)
+                        # takes ~50 s: more than its solves take in the VM on a workspace grid.
+                        jit=spine == "linear")
+    return solver, gm
+
+
+def limited_solve(mech: Mechanism, spine: str, stage: str, q: np.ndarray, zeta0: np.ndarray,
+                  level: np.ndarray | None = None):
+    """Run _limited_nlp over the poses q (K x 7) from zeta0 (K x nz): (zeta, extra, ok per block)."""
+    solver, gm = _limited_nlp(general.physics(mech), spine, stage)
+    ts = gm.tension_scale()
+    tmin = mech.limits.tension_min / ts
+    tmax = math.inf if mech.limits.tension_max is None else mech.limits.tension_max / ts
+    K = len(q)
+    zeta = np.empty((K, gm.nz))
+    extra = np.empty(K)
+    ok = np.zeros(K, dtype=bool)
+    level = np.zeros(K) if level is None else level / ts
+    box = np.full(gm.nz, BOX["other"])
+    box[:3] = BOX["offset"], BOX["offset"], BOX["twist"]
+    for lo in range(0, K, BLOCK):
+        idx = np.arange(lo, min(lo + BLOCK, K))
+        pad = np.r_[idx, np.full(BLOCK - len(idx), idx[-1])]
+        x0 = np.r_[np.clip(zeta0[pad], -box, box).ravel(), np.zeros(BLOCK)]
+        n_g = gm.ng * BLOCK
+        sol = solver(x0=x0, p=np.r_[q[pad].ravel(), tmin, tmax if math.isfinite(tmax) else 1e20, level[pad]],
+                     lbx=np.r_[np.tile(-box, BLOCK), np.zeros(BLOCK) if stage == "elastic"
+                               else np.full(BLOCK, -BOX["other"])],
+                     ubx=np.r_[np.tile(box, BLOCK), np.full(BLOCK, BOX["other"])],
+                     lbg=np.r_[np.zeros(n_g), np.zeros(2 * gm.n * BLOCK)],
+                     ubg=np.r_[np.zeros(n_g), np.full(2 * gm.n * BLOCK, np.inf)])
+        x = np.array(sol["x"]).ravel()
+        zeta[idx] = x[:gm.nz * BLOCK].reshape(BLOCK, gm.nz)[:len(idx)]
+        extra[idx] = x[gm.nz * BLOCK:][:len(idx)] * ts
+        ok[idx] = solver.stats()["return_status"] == "Solve_Succeeded"
+    return zeta, extra, ok
+
+
+# --- planar on the paper's layout with the rod -----------------------------------------------------
+
+PLANAR_Q = ("theta_p", "t0", "m", "h", "a", "b")
+
+
+@functools.lru_cache(maxsize=8)
+def _planar_rod(mech: Mechanism):
+    """The rod's in-plane system on the paper's layout (SPEC 2's reduction with F2 unknown).
+
+    zeta_p = (s0, F1, F2, M, S, delta) scaled; at theta_s = 0 the tensions T_i = (S + delta/2 c_i)
+    l_i with c_i = cos(alpha_i) keep the out-of-plane balance at zero by the layout's symmetry,
+    and the equations -- force along x and z, moment about y, the tip's x, z and rotation about y
+    -- do not depend on theta_s. Returns (equations, start, expand): expand(zeta_p, q) is the
+    general rod's zeta at the pose q (any theta_s).
+    """
+    rm = build_general(mech, "rod")
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    scale = np.array([0.1 * L0, 0.1 * F0, F0, 0.1 * F0 * L0, F0 / L0, F0 / L0])
+    zp = ca.MX.sym("zeta_p", 6)
+    q6 = ca.MX.sym("q6", 6)
+
+    def full(zp_, q7):
+        s0, F1, F2, M, S, delta = ca.vertsplit(zp_ * ca.DM(scale))
+        theta_s = q7[0]
+        cs, ss = ca.cos(theta_s), ca.sin(theta_s)
+        alpha = np.array(mech.cable_angles)
+        c = ca.cos(ca.DM(alpha).T - theta_s)
+        R = general.platform_rotation(theta_s, q7[1], 0)
+        p = ca.vertcat(s0 * cs, s0 * ss, q7[2])
+        _, l, _ = general.cables(rm.layout, R, p, q7[5], q7[6])
+        T = (S + delta / 2 * c) * l
+        z = ca.vertcat(s0 * cs, s0 * ss, 0, F1 * cs, F1 * ss, F2, -M * ss, M * cs, 0, T.T)
+        return z / ca.DM(rm.scale)
+    q7 = ca.vertcat(0, q6)
+    g = rm.residual(full(zp, q7), q7)
+    eqs = ca.vertcat(g[0], g[2], g[4], g[6], g[8], g[10])
+    equations = ca.Function("planar_rod_equations", [zp, q6], [eqs])
+    from .model import build_model
+    lin = build_model(mech).linear_inplane(*ca.vertsplit(q6))
+    F2 = spring.compression_load(mech.spring, q6[1])
+    start = ca.Function("planar_rod_start", [q6],
+                        [ca.vertcat(lin[0], lin[1], F2, lin[2], lin[3], lin[4]) / ca.DM(scale)])
+    qq = ca.MX.sym("q", 7)
+    expand = ca.Function("planar_rod_expand", [zp, qq], [full(zp, qq)])
+    return equations, start, expand
+
+
+@functools.lru_cache(maxsize=8)
+def _planar_rod_kernel(mech: Mechanism):
+    equations, start, _ = _planar_rod(mech)
+    q6 = ca.MX.sym("q6", 6)
+    rf = ca.rootfinder("planar_rod_rf", "fast_newton", equations, {"abstol": NEWTON_TOL, "max_iter": 40, "error_on_fail": False})
+    z = rf(start(q6), q6)
+    one = ca.Function("planar_rod", [q6], [ca.vertcat(z, ca.mmax(ca.fabs(equations(z, q6))))])
+    return _row_kernel("planar_rod", one, large=True)
+
+
+@functools.lru_cache(maxsize=8)
+def _planar_rod_continuation(mech: Mechanism):
+    equations, start, _ = _planar_rod(mech)
+    return ca.rootfinder("planar_rod_continue", "newton", equations,
+                         {"abstol": NEWTON_TOL, "max_iter": 60, "error_on_fail": False}), start
+
+
+@functools.lru_cache(maxsize=8)
+def _planar_rod_rows(mech: Mechanism):
+    _, _, expand = _planar_rod(mech)
+    rm = build_general(mech, "rod")
+    zp = ca.MX.sym("zeta_p", 6)
+    q = ca.MX.sym("q", 7)
+    return ca.Function("planar_rod_rows", [zp, q], [_outputs(rm, expand(zp, q), q)])
+
+
+def planar_rod_rows(mech: Mechanism, q: np.ndarray) -> tuple[Rows, np.ndarray]:
+    """The rod with the planar distribution on the paper's layout at poses q (K x 7)."""
+    mech = general.physics(mech)
+    keys, inverse = np.unique(q[:, 1:], axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    sol = _planar_rod_kernel(mech)(keys)
+    lost = ~_converged(sol)
+    if lost.any():
+        rf, start = _planar_rod_continuation(mech)
+        equations = _planar_rod(mech)[0]
+        for k in np.flatnonzero(lost):
+            z = np.array(start(np.r_[0.0, keys[k, 1:]])).ravel()
+            for theta_p in np.linspace(0.0, keys[k, 0], CONTINUATION_STEPS + 1)[1:]:
+                z = np.array(rf(z, np.r_[theta_p, keys[k, 1:]])).ravel()
+            sol[k] = np.r_[z, np.abs(np.array(equations(z, keys[k]))).max()]
+    rm = build_general(mech, "rod")
+    f = _planar_rod_rows(mech).map(len(q))
+    data = np.array(f(sol[inverse, :6].T, q.T)).T
+    ok = _converged(sol)[inverse] & _converged(data)
+    return Rows(rm.n, rm.nz, data), ok
+
+
+# --- the general solve ------------------------------------------------------------------------------
+
+#: A distribution within the limits exists where the elastic NLP's slack is below this (N).
+SLACK_TOL = 1e-7
+
+
+def _rows_at(mech: Mechanism, spine: str, zeta: np.ndarray, q: np.ndarray) -> np.ndarray:
+    return np.array(_row_function(general.physics(mech), spine).map(len(q))(zeta.T, q.T)).T
+
+
+def _outside(mech: Mechanism, T: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    upper = np.inf if mech.limits.tension_max is None else mech.limits.tension_max
+    with np.errstate(invalid="ignore"):
+        return ((T < mech.limits.tension_min - tol) | (T > upper + tol)).any(axis=1)
+
+
+def solve_rows(mech: Mechanism, spine: str, distribution: str, q: np.ndarray):
+    """Rows (see Rows), converged mask and a message per pose, for poses q (K x 7)."""
+    gm = build_general(mech, spine)
+    messages = [""] * len(q)
+    if distribution == "planar":
+        rows, ok = planar_rod_rows(mech, q)
+        return rows, ok, messages
+    kind = _kind(gm, distribution)
+    rows, ok = newton_rows(mech, spine, kind, q)
+    if kind == "square":
+        return rows, ok, messages
+    data = rows.data.copy()
+    if distribution == "min-norm":
+        redo = np.flatnonzero(ok & _outside(mech, rows.field("T")))
+        if len(redo):
+            zeta, slack, solved = limited_solve(mech, spine, "elastic", q[redo], rows.zeta[redo])
+            within = solved & (slack <= SLACK_TOL)
+            if within.any():
+                data[redo[within]] = _rows_at(mech, spine, zeta[within], q[redo[within]])
+            for k, s in zip(redo[~within], slack[~within]):
+                messages[k] = (f"no tension distribution within the limits (least violation {s:.3g} N): "
+                               "the least sum T^2 without them")
+    else:   # centered
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            zeta, level, solved = limited_solve(mech, spine, "margin", q[idx], rows.zeta[idx])
+            zeta2, _, solved2 = limited_solve(mech, spine, "keep", q[idx], zeta, level - 1e-9 * (1 + np.abs(level)))
+            good = solved & solved2
+            data[idx[good]] = _rows_at(mech, spine, zeta2[good], q[idx[good]])
+            for k in idx[~good]:
+                messages[k] = "the centered distribution's NLP did not converge: least sum T^2 shown"
+                ok[k] = False
+    return Rows(rows.n, rows.nz, data), ok & _converged(data), messages
+
+
+def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
+    """The general inverse statics of K poses (arrays of K): a Solutions with method 'newton'.
+
+    A pose is `solved` when Newton (or the NLP with the limits) converged and the six balance
+    components hold to RESIDUAL_RTOL (F2 + m g); `buckled` (linear spine) past the critical
+    compression; `failed`, with the reason, otherwise. Unsolved poses carry NaN.
+    """
+    from .result import Solutions
+    from .statics import RESIDUAL_RTOL, STATUS_DTYPE
+    n = len(ts)
+    a, b = mech.base_radius, mech.platform_radius
+    q = np.column_stack([ts, tp, t0s, ms, hs, np.full(n, a), np.full(n, b)])
+    rows, ok, messages = solve_rows(mech, spine, distribution, q)
+    F2 = rows.field("F2")
+    residual = rows.field("r")
+    scale = np.maximum(1.0, np.abs(np.nan_to_num(F2)) + ms * mech.gravity)
+    status = np.full(n, "solved", dtype=STATUS_DTYPE)
+    with np.errstate(invalid="ignore"):
+        bad = ~ok | ~(residual <= RESIDUAL_RTOL * scale)
+    for k in np.flatnonzero(bad):
+        status[k] = "failed"
+        if not messages[k]:
+            messages[k] = (f"Newton did not converge, also continued in theta_p from the straight spine "
+                           f"(scaled equations {rows.equations[k]:.3g}, balance residual {residual[k]:.3g})")
+    if spine == "linear":
+        x = np.asarray(spring.buckling_parameter(mech.spring, t0s), dtype=float)
+        for k in np.flatnonzero(x >= 2 * math.pi):
+            status[k] = "buckled"
+            messages[k] = f"the compression exceeds the critical load (x = {x[k]:.4g} >= 2 pi)"
+    # The balance has far roots (the platform turned by whole turns, the top swung past the
+    # base): the physical one keeps the twist within 90 deg and the offset within the height.
+    with np.errstate(invalid="ignore"):
+        off = (np.abs(rows.field("twist")) > math.pi / 2) | (np.hypot(rows.field("s0"), rows.field("s_perp")) > t0s)
+    for k in np.flatnonzero(off & (status == "solved")):
+        status[k] = "failed"
+        messages[k] = (f"off the physical branch: twist {rows.field('twist')[k]:.4g} rad, offset "
+                       f"{np.hypot(rows.field('s0')[k], rows.field('s_perp')[k]):.4g} m (expected |twist| < 90 deg "
+                       f"and an offset below t0 = {t0s[k]:.4g} m)")
+    dead = status != "solved"
+
+    def col(name):
+        v = rows.field(name).astype(float).copy()
+        v[dead] = np.nan
+        return v
+    T, l = col("T"), col("l")
+    return Solutions(spine, "newton", mech.limits, ts, tp, t0s, ms, hs, col("s0"), col("F1"),
+                     np.where(dead, np.nan, F2), col("M"), T, l, residual, rows.field("spine_r"), status,
+                     np.zeros(n, dtype=int), tuple(messages), s_perp=col("s_perp"), twist=col("twist"),
+                     F_perp=col("F_perp"), M_perp=col("M_perp"), M_z=col("M_z"), distribution=distribution)
