@@ -156,9 +156,16 @@ def library(kind: str, source: str, flags: tuple, load):
 
     Raises CompileError without a working compiler or a writable cache (see `fallback`).
     """
+    return library_keyed(kind, source, lambda: source, flags, load)
+
+
+def library_keyed(kind: str, spec: str, make_source, flags: tuple, load):
+    """`library` keyed by `spec`, a text that determines the C completely (e.g. a serialised
+    Function before its derivatives are built): `make_source()` runs only to fill an entry, so a
+    warm cache skips the symbolic work that generating the C takes."""
     try:
         gcc, ident = _compiler()
-        key = hashlib.sha256("\0".join([source, ca.__version__, ident, " ".join(flags), sys.platform,
+        key = hashlib.sha256("\0".join([spec, ca.__version__, ident, " ".join(flags), sys.platform,
                                         _cpu()]).encode())
         so = directory() / f"{kind}-{key.hexdigest()[:32]}.so"
         so.parent.mkdir(parents=True, exist_ok=True)
@@ -169,7 +176,7 @@ def library(kind: str, source: str, flags: tuple, load):
                 except (OSError, RuntimeError):
                     pass         # the checksum matched a library that does not load: rebuild it
             _discard(so)
-        _build(so, source, flags, gcc)
+        _build(so, make_source(), flags, gcc)
     except OSError as err:
         raise CompileError(f"compiled-code cache {directory()}: {err}") from err
     try:

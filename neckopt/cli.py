@@ -142,6 +142,9 @@ def _parser() -> argparse.ArgumentParser:
     from . import cli_forward, cli_sweep
     cli_sweep.add_parser(sub)
     cli_forward.add_parser(sub)
+    k = sub.add_parser("cache", help="the on-disk cache of compiled code: info or clear")
+    k.add_argument("action", choices=("info", "clear"))
+    k.add_argument("--json", action="store_true")
     return p
 
 
@@ -407,13 +410,31 @@ def _cmd_sweep(args) -> int:
     return cli_sweep.run(args)
 
 
+def _cmd_cache(args) -> int:
+    from . import cache
+    if args.action == "clear":
+        out = {"path": str(cache.directory()), "removed": cache.clear()}
+        print(api.to_json(out) if args.json else f"removed {out['removed']} compiled libraries from {out['path']}",
+              end="" if args.json else "\n")
+        return 0
+    info = cache.info()
+    if args.json:
+        print(api.to_json(info), end="")
+    else:
+        print(f"{info['path']}: {info['entries']} compiled libraries, {info['bytes'] / 1e6:.1f} MB")
+        for kind, n in info["kinds"].items():
+            print(f"  {kind:32s} {n}")
+    return 0
+
+
 def _cmd_forward(args) -> int:
     from . import cli_forward
     return cli_forward.run(args)
 
 
 COMMANDS = {"solve": _cmd_solve, "workspace": _cmd_workspace, "run": _cmd_run, "design": _cmd_design,
-            "bench": _cmd_bench, "config": _cmd_config, "sweep": _cmd_sweep, "forward": _cmd_forward}
+            "bench": _cmd_bench, "config": _cmd_config, "sweep": _cmd_sweep, "forward": _cmd_forward,
+            "cache": _cmd_cache}
 
 
 class _InterruptWatch:

@@ -85,8 +85,10 @@ def compare(mechs: list[Mechanism], models=("linear", "rod"), limit_sets=((0.0, 
         from .design import design
         for mech in mechs:
             for model in models:
+                # The general design takes the rod on a redundant layout under min-norm only.
+                dist = "min-norm" if model == "rod" and mech.n_cables > 3 else None
                 try:
-                    results.append((mech.name, model, design(mech, "minmax", "max", model)))
+                    results.append((mech.name, model, design(mech, "minmax", "max", model, dist)))
                 except Exception as err:     # noqa: BLE001  (reported in the study, never hidden)
                     results.append((mech.name, model, f"{type(err).__name__}: {err}"))
                 done += 1
@@ -133,8 +135,8 @@ def design_rows(c: Comparison) -> list[dict]:
         if isinstance(res, str):
             rows.append({"config": name, "model": model, "status": "failed", "message": res})
         else:
-            rows.append({"config": name, "model": model, "status": res.status, "a": res.a, "b": res.b,
-                         "value": res.value, "seconds": res.seconds})
+            rows.append({"config": name, "model": model, "distribution": getattr(res, "distribution", None) or "planar",
+                         "status": res.status, "a": res.a, "b": res.b, "value": res.value, "seconds": res.seconds})
     return rows
 
 
@@ -179,7 +181,7 @@ def verdict(c: Comparison) -> list[str]:
 TABLE_COLUMNS = ("config", "cables", "model", "distribution", "tension_min", "tension_max", "poses", "solved",
                  "feasible", "fraction", "feasible_any", "fraction_any", "min_tension", "max_tension",
                  "max_twist_deg", "max_s_perp_mm", "F2_at_max_bend", "seconds")
-DESIGN_COLUMNS = ("config", "model", "status", "a", "b", "value", "seconds", "message")
+DESIGN_COLUMNS = ("config", "model", "distribution", "status", "a", "b", "value", "seconds", "message")
 
 
 def files(c: Comparison, title: str = "Layouts compared") -> dict[str, bytes | str]:
@@ -215,9 +217,9 @@ def files(c: Comparison, title: str = "Layouts compared") -> dict[str, bytes | s
          for r in rows])]
     if drows:
         text += ["", "## Min-max T_max designs of (a, b)", "", markdown_table(
-            ["config", "model", "status", "a* [m]", "b* [m]", "max T [N]", "seconds"],
-            [[r["config"], r["model"], r["status"], fmt(r.get("a", "")), fmt(r.get("b", "")),
-              fmt(r.get("value", "")), fmt(r.get("seconds", ""))] for r in drows])]
+            ["config", "model", "distribution", "status", "a* [m]", "b* [m]", "max T [N]", "seconds"],
+            [[r["config"], r["model"], r.get("distribution", ""), r["status"], fmt(r.get("a", "")),
+              fmt(r.get("b", "")), fmt(r.get("value", "")), fmt(r.get("seconds", ""))] for r in drows])]
         failed = [r for r in drows if r["status"] == "failed"]
         text += [f"\n{r['config']} ({r['model']}): {r['message']}" for r in failed]
     text += ["", "## Figures", ""]

@@ -28,10 +28,11 @@ IPOPT_DEFAULTS = {
 
 #: CasADi's SQP with its own active-set QP solver (qrqp) for the small NLPs: a few variables, as
 #: in the worst-pose searches, the linear min-max epigraph and the bounds-only average design.
-#: IPOPT's fixed cost per iteration (~0.3 ms) dominates such problems; the SQP's is ~20 us. The
-#: Hessian is the exact one, eigenvalue-clipped where it is not positive definite. (qpOASES
-#: prints its licence banner on stdout whenever it allocates memory, which only a process-wide
-#: redirection could hide.)
+#: IPOPT's fixed cost per iteration (~0.3 ms) dominates such problems. The Hessian is the exact
+#: one, eigenvalue-clipped where it is not positive definite. (qpOASES, 3-5 times faster on the
+#: min-max epigraph's QPs, prints its licence banner on stdout whenever it allocates memory,
+#: which only a process-wide redirection could hide; HiGHS is fast and silent but was seen to
+#: cycle on a degenerate QP, and its multipliers leave the SQP's convergence test unmet.)
 SQP_DEFAULTS = {
     "qpsol": "qrqp", "convexify_strategy": "eigen-clip", "max_iter": 100,
     "tol_pr": 1e-10, "tol_du": 1e-10, "min_step_size": 1e-14,
@@ -92,14 +93,30 @@ def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | 
     a compiler) in CasADi's VM."""
     opts = merge_options(ipopt_options) if kind == "ipopt" else dict(SQP_DEFAULTS)
     plugin = "ipopt" if kind == "ipopt" else "sqpmethod"
-    solver = ca.nlpsol(name, plugin, nlp, opts)
+    built = []
+
+    def symbolic():
+        if not built:
+            built.append(ca.nlpsol(name, plugin, nlp, opts))
+        return built[0]
     if jit and cache.jit_enabled():
+        # Keyed by the problem as stated (its serialised expressions, the plugin, the options):
+        # a warm cache loads the library without building the derivatives the C is made of.
+        spec = "\0".join([name, plugin, repr(sorted(opts.items())), _nlp_spec(nlp)])
         try:
-            solver = cache.library("nlp", nlp_source(solver), NLP_FLAGS,
-                                   lambda path: ca.nlpsol(name, plugin, str(path), opts))
+            return Solver(cache.library_keyed("nlp", spec, lambda: nlp_source(symbolic()), NLP_FLAGS,
+                                              lambda path: ca.nlpsol(name, plugin, str(path), opts)))
         except cache.CompileError as err:
             cache.fallback(f"NLP {name}", err)
-    return Solver(solver)
+    return Solver(symbolic())
+
+
+def _nlp_spec(nlp: dict) -> str:
+    """The NLP's expressions serialised (deterministic for the same expressions, ~1 ms)."""
+    x = nlp["x"]
+    empty = type(x)(0, 1)
+    inputs = [x] + ([nlp["p"]] if "p" in nlp else [])
+    return ca.Function("nlp_spec", inputs, [nlp.get("f", empty), nlp.get("g", empty)]).serialize()
 
 
 def solver_status(solver: Solver) -> str:

@@ -355,6 +355,10 @@ def workspace_files(ws) -> dict[str, bytes | str]:
         "tension_measures.png": figures.sum_max_maps(ws.theta_s, ws.theta_p, T,
                                                      f"{name}: T_sum and T_max, nominal payload (Fig. 8)"),
     }
+    if not ws.searched:      # the general model: the out-of-plane motion Assumption 1 sets to zero
+        files["parasitic.png"] = figures.parasitic_maps(
+            ws.theta_s, ws.theta_p, grid(ws.parasitic["s_perp"][0]), grid(ws.parasitic["twist"][0]),
+            f"{name}: largest |s_perp| and |twist| over the payload set ({ws.model})")
     files["report.md"] = workspace_markdown(ws, s)
     return files
 
@@ -412,6 +416,7 @@ def workspace_markdown(ws, s: dict) -> str:
             "Margin to the nearer tension limit (green: inside, red: outside; hatched: infeasible).", "",
             "![cables](cables.png)", "", "![cables at a fixed bend](cables_fixed_bend.png)", "",
             "![T_sum and T_max](tension_measures.png)", "",
+            *(() if ws.searched else ("![out-of-plane offset and twist](parasitic.png)", "")),
             "## Solver statistics", "", "```", to_json(st).strip(), "```", "",
             "## Provenance", "",
             f"neckopt {__version__}; config `{m.source}`, hash `{m.digest}`. Resolved config:", "",

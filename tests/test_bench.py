@@ -35,7 +35,9 @@ def test_lean_baseline__matches_solve_grid__with_a_payload_above_o(mech):
 def test_layout_variant__is_the_shipped_config__of_the_prototype(mech, layout):
     shipped = load_config(ROOT / "configs" / f"{layout}.yaml")
     ours = bench.layout_variant(mech, layout)
-    assert dataclasses.replace(ours, name=shipped.name, source=shipped.source) == shipped
+    # The shipped configs add the cables' EA, which forward statics uses and inverse statics not.
+    assert dataclasses.replace(ours, name=shipped.name, source=shipped.source,
+                               cable_stiffness=shipped.cable_stiffness) == shipped
 
 
 def test_root_baseline__matches_solve_poses__three_cables(mech):

@@ -166,3 +166,58 @@ def test_closed_form__equals_ipopt_where_both_succeed__near_the_buckling_limit(r
     both = cf.success & ip.success
     np.testing.assert_allclose(ip.s0[both], cf.s0[both], rtol=1e-8, atol=_ipopt_floor(mech, "s0"))
     np.testing.assert_allclose(ip.tensions[both], cf.tensions[both], rtol=1e-8)
+
+
+# --- general layouts (SPEC 5) -------------------------------------------------------------------
+
+def _layout_angles(draw_gaps):
+    """Cable angles from positive gaps that close the circle, none of 180 deg or more (a layout
+    the cables can hold in every bending direction, as config validation requires)."""
+    gaps = np.asarray(draw_gaps, dtype=float)
+    gaps = 2 * math.pi * gaps / gaps.sum()
+    return tuple(np.cumsum(gaps) - gaps[0])
+
+
+@st.composite
+def general_layouts(draw):
+    n = draw(st.integers(3, 6))
+    gaps = draw(st.lists(st.floats(0.5, 1.5), min_size=n, max_size=n))
+    alpha = _layout_angles(gaps)
+    if max(np.diff(np.r_[alpha, alpha[0] + 2 * math.pi])) >= 0.95 * math.pi:
+        alpha = tuple(2 * math.pi * np.arange(n) / n)
+    turn = draw(st.floats(-10 * DEG, 10 * DEG))
+    a, b = draw(radius_a), draw(radius_b)
+    return MECH.replace(cable_angles=alpha, platform_angles=tuple(x + turn for x in alpha),
+                        base_radius=a, platform_radius=b)
+
+
+def general_balance_residual(mech, ts, tp, t0, m, h, sol):
+    """(1')-(2') of SPEC 5 in numpy from a returned Solution: max abs of the six components."""
+    e_s = np.array([math.cos(ts), math.sin(ts), 0.0])
+    omega = np.array([-math.sin(ts), math.cos(ts), 0.0])
+    e_z = np.array([0.0, 0.0, 1.0])
+    W = _skew(omega)
+    c, s = math.cos(sol.twist), math.sin(sol.twist)
+    R = (np.eye(3) + math.sin(tp) * W + (1 - math.cos(tp)) * W @ W) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    p = sol.s0 * e_s + sol.s_perp * omega + t0 * e_z
+    alpha, gamma = np.array(mech.cable_angles), np.array(mech.platform_angles)
+    A = mech.base_radius * np.vstack([np.cos(alpha), np.sin(alpha), 0 * alpha])
+    arms = R @ (mech.platform_radius * np.vstack([np.cos(gamma), np.sin(gamma), 0 * gamma]))
+    V = A - arms - p[:, None]
+    pulls = V / np.linalg.norm(V, axis=0) * np.asarray(sol.tensions)
+    weight = np.array([0.0, 0.0, -m * mech.gravity])
+    force = pulls.sum(axis=1) + weight - (sol.F1 * e_s + sol.F_perp * omega - sol.F2 * e_z)
+    moment = (np.cross(arms.T, pulls.T).sum(axis=0) + np.cross(R @ (h * e_z), weight)
+              - (sol.M * omega - sol.M_perp * e_s + sol.M_z * e_z))
+    return float(np.abs(np.r_[force, moment]).max())
+
+
+@settings(PROPERTY, max_examples=15)     # each layout compiles its own Newton kernel
+@given(mech=general_layouts(), pose=st.tuples(theta_s, theta_p, mass, com_height))
+def test_general_layouts__balance_residual_below_1e_9__recomputed_in_numpy(mech, pose):
+    ts, tp, m, h = pose
+    sol = neckopt.solve(mech, ts, tp, mass=m, com_height=h)
+    assert sol.status == "solved", sol.message
+    assert sol.residual <= RESIDUAL_MAX
+    assert general_balance_residual(mech, ts, tp, mech.t0, m, h, sol) <= RESIDUAL_MAX
+    assert len(sol.tensions) == mech.n_cables
