@@ -191,23 +191,30 @@ def _sweep_extra(cases: list, workers: int):
     """Per-case overhead with a warm cache and Dask beside the processes (see `workloads`)."""
     def extra(ours, theirs):
         runner = sweep.CaseRunner(SWEEP_SPEC, "linear")
-        sample = cases[::max(1, len(cases) // SWEEP_SAMPLE)][:SWEEP_SAMPLE]
+        sample = cases[::max(1, len(cases) // SWEEP_SAMPLE)][:SWEEP_SAMPLE + 1]
         before, over, solve = cache.compiles(), [], []
-        for case in sample:
-            # A case's first run in a process whose caches hold nothing of it (its Functions
-            # built, its libraries loaded from the disk cache) minus the same case again (the
-            # faster of two runs: the solve itself).
-            cache.clear_caches()
+
+        def solve_only(case):          # the median of three repeats: the solve itself (the faster
+            return statistics.median(runner(case).seconds for _ in range(3))   # one would bias it)
+        # A worker's first case: nothing of neckopt in memory (its libraries loaded from the disk
+        # cache, which the sweep filled). The later cases' springs are then new to the process.
+        cache.clear_caches()
+        worker_first = runner(sample[0]).seconds - solve_only(sample[0])
+        for case in sample[1:]:
+            # Each later case in the same worker: its spring is new physics (its model built, its
+            # spring's NLPs loaded from the disk cache) minus the same case again.
             first = runner(case).seconds
-            solve.append(min(runner(case).seconds, runner(case).seconds))
+            solve.append(solve_only(case))
             over.append(first - solve[-1])
         compiled = cache.compiles() - before
         fields = {"cases": len(cases), "workers": workers, "overhead_s": statistics.median(over),
-                  "overhead_max_s": max(over), "overhead_cases": len(sample), "overhead_compiles": compiled,
-                  "solve_s": statistics.median(solve)}
-        text = (f"per-case overhead with a warm cache (a case's first run in a process minus its solve, "
-                f"{len(sample)} cases): median {1e3 * fields['overhead_s']:.0f} ms, max {1e3 * max(over):.0f} ms "
-                f"(target < 50 ms), {compiled} compiler runs; the solve itself {1e3 * fields['solve_s']:.0f} ms")
+                  "overhead_max_s": max(over), "overhead_cases": len(over), "overhead_compiles": compiled,
+                  "worker_first_s": worker_first, "solve_s": statistics.median(solve)}
+        text = (f"per-case overhead with a warm cache (a new spring's first run in a worker that ran another "
+                f"case, minus its solve, {len(over)} cases): median {1e3 * fields['overhead_s']:.0f} ms, max "
+                f"{1e3 * max(over):.0f} ms (target < 50 ms); a worker's first case "
+                f"{1e3 * worker_first:.0f} ms more (once per process); {compiled} compiler runs; the solve "
+                f"itself {1e3 * fields['solve_s']:.0f} ms")
         ok = compiled == 0
         try:
             import distributed  # noqa: F401

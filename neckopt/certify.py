@@ -32,12 +32,19 @@ _LIB_ULPS = 8
 _BIG = 1e6
 
 
+# One ulp outwards, without np.nextafter (a scalar loop, 3x slower): |x| 2^-52 is exact and at
+# least the spacing of the floats just below |x|, so x - |x| 2^-52 rounds to at most
+# nextafter(x, -inf) (rounding is monotone); 5e-324 covers zero and the subnormals. An infinite
+# bound on the wrong side becomes NaN (inf - inf), which enclose() widens to the whole line.
+_ULP = 2.0 ** -52
+
+
 def _down(x):
-    return np.nextafter(x, -np.inf)
+    return x - np.abs(x) * _ULP - 5e-324
 
 
 def _up(x):
-    return np.nextafter(x, np.inf)
+    return x + np.abs(x) * _ULP + 5e-324
 
 
 def _down_lib(x):
@@ -221,6 +228,17 @@ def enclose(f: ca.Function, lo: np.ndarray, hi: np.ndarray):
     wl, wh = [None] * n_work, [None] * n_work
     out_lo, out_hi = np.empty((B, offsets[-1])), np.empty((B, offsets[-1]))
     smooth = np.ones(B, bool)
+    # inf - inf in the outward rounding gives NaN (widened below); the largest floats round out to inf
+    with np.errstate(invalid="ignore", over="ignore"):
+        _walk(prog, lo, hi, wl, wh, out_lo, out_hi, smooth, offsets, in_offsets, B)
+    # NaN propagates through every operation above (or widens it to its whole range): a NaN
+    # bound, from inf - inf or 0 * inf anywhere upstream, means no information.
+    out_lo, out_hi = _nan_to_wide(out_lo, out_hi)
+    return out_lo, out_hi, smooth
+
+
+def _walk(prog, lo, hi, wl, wh, out_lo, out_hi, smooth, offsets, in_offsets, B):
+    """enclose()'s pass over the instructions, writing out_lo, out_hi and smooth."""
     for op, fn, unary, jump, ins, outs, const in prog:
         if op == ca.OP_CONST:
             wl[outs[0]] = wh[outs[0]] = np.full(B, const)
@@ -240,10 +258,6 @@ def enclose(f: ca.Function, lo: np.ndarray, hi: np.ndarray):
             wl[outs[0]], wh[outs[0]] = rl, rh
             if jump:
                 smooth &= ~((rl == 0) & (rh == 1))
-    # NaN propagates through every operation above (or widens it to its whole range): a NaN
-    # bound, from inf - inf or 0 * inf anywhere upstream, means no information.
-    out_lo, out_hi = _nan_to_wide(out_lo, out_hi)
-    return out_lo, out_hi, smooth
 
 
 def mean_value(f: ca.Function, jac: ca.Function, lo, hi):

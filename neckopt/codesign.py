@@ -43,7 +43,7 @@ import numpy as np
 
 from . import geometry, limits, model as model_mod, spring as spring_model
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
-from .problem import nlp_solver, solver_iterations, solver_status
+from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 
 VARIABLES = ("base_radius", "platform_radius") + SPRING_VARIABLES
 #: Each variable over its scale is of order one in the NLP.
@@ -70,9 +70,8 @@ JIT = False
 OBJECTIVES = ("minmax", "average")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
-_IPOPT = {"ipopt.tol": 1e-10, "ipopt.max_iter": int(__import__("os").environ.get("CD_MAXIT", 500)), "ipopt.bound_relax_factor": 0.0,
-          "ipopt.print_level": int(__import__("os").environ.get("CD_PL", 0)), "print_time": False, "ipopt.sb": "yes",
-          "expand": True}
+_IPOPT = {"ipopt.tol": 1e-10, "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0,
+          "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "expand": True}
 
 
 @dataclass(frozen=True)
@@ -310,7 +309,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
     name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}"
     solver = nlp_solver(name, nlp, "ipopt", _IPOPT, jit=JIT)
-    warm = nlp_solver(name + "_warm", nlp, "ipopt", {**_IPOPT, **_WARM}, jit=JIT)
+    warm = nlp_variant(solver, name + "_warm", {**_IPOPT, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels)
 
 
@@ -333,6 +332,8 @@ class CodesignResult:
     limits: dict = field(default_factory=dict)      # design.limits_at of the designed mechanism
     active_constraints: tuple = ()                  # the limits at their bound at the optimum
     start: dict = field(default_factory=dict)
+    #: min-max: the largest measure the continuous worst-pose search found at the design (N)
+    continuous_value: float = math.nan
 
     @property
     def success(self) -> bool:
@@ -340,7 +341,8 @@ class CodesignResult:
 
     def to_dict(self) -> dict:
         return {"objective": self.objective, "measure": self.measure, "value": self.value,
-                "grid_value": self.grid_value, "variables": self.variables, "free": list(self.free),
+                "grid_value": self.grid_value, "continuous_value": _finite(self.continuous_value),
+                "variables": self.variables, "free": list(self.free),
                 "spring": self.spring, "status": self.status, "success": self.success,
                 "message": self.message, "iterations": self.iterations, "rounds": self.rounds,
                 "seconds": self.seconds,
@@ -348,6 +350,11 @@ class CodesignResult:
                                  for a, b in self.active_poses],
                 "limit_margins": self.limits, "binding": list(self.active_constraints), "start": self.start,
                 "a": self.variables["base_radius"], "b": self.variables["platform_radius"]}
+
+
+def _finite(v: float) -> float | None:
+    """JSON-safe: NaN (not computed) as null."""
+    return None if v is None or not math.isfinite(v) else float(v)
 
 
 def _check(mech, sp_, values, objective, measure):
@@ -388,6 +395,14 @@ def _worst_poses(mech, sols, meas, objective, active, value):
     if (~sols.success).any():
         add.append(int(np.flatnonzero(~sols.success)[0]))
     return [_pose(sols, k) for k in dict.fromkeys(add) if _pose(sols, k) not in active]
+
+
+def _continuous_worst(at: Mechanism, measure: str, sols) -> tuple[float, float, float]:
+    """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
+    production worst-pose search (design._continuous_max) at the designed mechanism `at`."""
+    from .design import _continuous_max
+    return _continuous_max(at, measure, "linear", at.base_radius, at.platform_radius, sols.theta_s,
+                           sols.theta_p, sols.tensions)
 
 
 def _spine_worst(sols, active):
@@ -472,7 +487,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     iterations, rounds, status, message = 0, 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     x = np.concatenate([x0, levels])
-    value = grid_value = math.nan
+    value = grid_value = continuous_value = math.nan
     scale = np.array([SCALE[n] for n in sp_.free])
     values = sp_.values(x0 * scale)
     spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure)[1], [])
@@ -508,9 +523,16 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
             break
         at, sols, meas, grid_value = _check(mech, sp_, values, objective, measure)
         new = _worst_poses(mech, sols, meas, objective, active, value)
+        if objective == "minmax" and not new:
+            # Between the grid's poses: design.py's local worst-pose search at the design.
+            continuous = _continuous_worst(at, measure, sols)
+            continuous_value = continuous[0]
+            if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
+                new.append(continuous[1:])
         new_spine, failing = _spine_worst(sols, spine_active)
         if not new and not failing:
-            message = "the check grid agrees with the NLP"
+            message = ("the check grid and the continuous search agree with the NLP" if objective == "minmax"
+                       else "the check grid agrees with the NLP")
             break
         active.extend(new)
         spine_active.extend(new_spine if failing else [])
@@ -530,7 +552,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         status, message, iterations, rounds, round(time.perf_counter() - t_start, 3),
         tuple(active) + tuple(p for p in spine_active if p not in active),
         limits_at(at, "linear", None, at.base_radius, at.platform_radius),
-        _binding(mech, sp_, values, sols) if solved else (), start)
+        _binding(mech, sp_, values, sols) if solved else (), start, continuous_value)
 
 
 # --- the co-design study: the config's design, the anchors-only optimum, the co-design --------
@@ -610,9 +632,10 @@ def files(c: Comparison) -> dict[str, str | bytes]:
             "Margins are the least over the 36 x 10 workspace grid (SI: ≥ 0 where the limit holds; "
             "the buckling column is F2_cr / F2 less the required margin). `value` is the objective on "
             "design.py's check grid (46 x 40 poses of the reduced workspace) for the config, and the NLP's "
-            "for the optima (the check grid agrees to its tolerance). The co-design's maximum is the check "
-            "grid's: the continuous maximum between its poses, which design.py's local search finds for the "
-            "radii alone, is a few 1e-6 higher (20.39355 against 20.39349 N for the anchors-only design).", "",
+            "for the optima: the maximum over the check grid refined by design.py's local search between "
+            f"its poses (anchors only: grid {c.anchors.grid_value:.7g} N, continuous "
+            f"{c.anchors.continuous_value:.7g} N; co-design: grid {c.codesign.grid_value:.7g} N, continuous "
+            f"{c.codesign.continuous_value:.7g} N).", "",
             "## What binds", ""]
     for label, res in (("anchors only", c.anchors), ("co-design", c.codesign)):
         text.append(f"- **{label}**: {res.status} in {res.rounds} exchange rounds ({res.iterations} IPOPT "

@@ -34,7 +34,7 @@ import numpy as np
 
 from . import certify, formulation, kernels
 from . import distribution as dist
-from .config import MEASURES, OBJECTIVES, Mechanism
+from .config import MEASURES, OBJECTIVES, Limits, Mechanism
 from .general import build_general
 from .problem import nlp_solver, solver_iterations, solver_status
 from .statics import CODE, solve_keys
@@ -187,7 +187,7 @@ def _nlp(name: str, nlp: dict, kind: str = "ipopt", jit: bool = True) -> ca.Func
 @dataclass(frozen=True)
 class AverageProblem:
     solver: ca.Function
-    objective: ca.Function        # the NLP's f of all its variables (scaled a, b first)
+    objective: ca.Function        # the NLP's f of all its variables (scaled a, b first) and p
     start: ca.Function            # zeta start of the elastica blocks, from Q
     nodes: tuple                  # (ts, tp, w) of the quadrature
     n_extra: int                  # elastica variables after (a, b)
@@ -196,23 +196,31 @@ class AverageProblem:
     ubg: np.ndarray
 
 
-@functools.lru_cache(maxsize=16)
 def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes: tuple = (16, 16),
                     limits: bool = False) -> AverageProblem:
-    """The min-average NLP over (a, b) [and the elastica blocks], built and compiled once.
+    """The min-average NLP over (a, b) [and the elastica blocks], built and compiled once (on the
+    linear spine once for every spring and t0: p = formulation.physics_values, _physics_p).
 
     T_max = max_i T_i is not smooth: cable 1 overtakes cable 4 on part of the reduced domain for
     some designs. So its average is taken exactly in epigraph form, one level u_k >= T_ik per node.
     Without `limits` only the radii are bounded; design_average checks the tension limits at every
     node afterwards and re-solves with them as constraints if any is violated.
     """
+    key = _nlp_key(mech, model)
+    return _average_nlp(key.replace(limits=mech.limits) if limits else key, measure, model, tuple(nodes), limits)
+
+
+@functools.lru_cache(maxsize=16)
+def _average_nlp(mech, measure, model, nodes, limits) -> AverageProblem:
     ts, tp, w = quadrature(mech, *nodes)
     p_nodes = tp[::nodes[0]]
     x = ca.MX.sym("x", 2)
+    P = ca.MX.sym("p", formulation.N_PHYSICS if model == "linear" else 0)
     a, b = x[0] * _SCALE, x[1] * _SCALE
     m, h = mech.payload.nominal
+    spring, t0 = _physics(P, model)
     blk = formulation.tensions(mech, model, ca.DM(ts).T, ca.DM(p_nodes).T, m, h, a, b,
-                               np.repeat(np.arange(nodes[1]), nodes[0]))
+                               np.repeat(np.arange(nodes[1]), nodes[0]), t0=t0, spring=spring)
     g, lbg, ubg = [blk.equations], [np.zeros(blk.equations.numel())], [np.zeros(blk.equations.numel())]
     if measure == "sum":
         u = ca.MX(0, 1)
@@ -231,8 +239,8 @@ def average_problem(mech: Mechanism, measure: str, model: str = "linear", nodes:
     # Two variables and box bounds only (linear spine, T_sum, limits checked after): the SQP's case.
     kind = "sqp" if model == "linear" and measure == "sum" and not limits else "ipopt"
     X = ca.vertcat(x, blk.variables, u)
-    solver = _nlp(f"design_average_{model}_{measure}", {"x": X, "f": f, "g": ca.vertcat(*g)}, kind)
-    return AverageProblem(solver, ca.Function("g_average", [X], [f]), blk.start, (ts, tp, w),
+    solver = _nlp(f"design_average_{model}_{measure}", {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}, kind)
+    return AverageProblem(solver, ca.Function("g_average", [X, P], [f]), blk.start, (ts, tp, w),
                           blk.variables.numel(), u.numel(), np.concatenate(lbg), np.concatenate(ubg))
 
 
@@ -269,8 +277,8 @@ def _solve_average(mech, measure, model, nodes, start, limits, T_start=None):
     else:                     # a previous solution
         x0 = np.asarray(start)
     free = np.full(prob.n_extra + prob.n_levels, np.inf)
-    sol = prob.solver(x0=x0, lbx=np.concatenate([lbx, -free]), ubx=np.concatenate([ubx, free]),
-                      lbg=prob.lbg, ubg=prob.ubg)
+    sol = prob.solver(x0=x0, p=_physics_p(mech, model), lbx=np.concatenate([lbx, -free]),
+                      ubx=np.concatenate([ubx, free]), lbg=prob.lbg, ubg=prob.ubg)
     return np.array(sol["x"]).ravel(), float(sol["f"]), prob.solver
 
 
@@ -325,23 +333,50 @@ def _pose_start(mech, model, blk, tp, a, b):
     return np.array(blk.start(formulation.group_inputs(mech, tp, m, h, a, b))).ravel()
 
 
-@functools.lru_cache(maxsize=16)
+def _nlp_key(mech: Mechanism, model: str) -> Mechanism:
+    """What the design NLPs depend on. On the linear spine the spring's numbers and t0 are
+    parameters (the last of p: formulation.physics_values), so every spring and height share one
+    compiled NLP (a sweep over a catalogue compiles nothing per spring); radii, bounds and limits
+    are their inputs."""
+    if model != "linear":          # the elastica's collocation is built for its whole config
+        return mech
+    return formulation.shared(mech.replace(base_radius=0.0, platform_radius=0.0, limits=Limits(0.0, None),
+                                           base_radius_bounds=(0.0, 0.0), platform_radius_bounds=(0.0, 0.0),
+                                           spring_bounds=()))
+
+
+def _physics_p(mech: Mechanism, model: str) -> list[float]:
+    """The values of _nlp_key's parameters for mech (none for the elastica)."""
+    return formulation.physics_values(mech) if model == "linear" else []
+
+
+def _physics(p, model):
+    """(spring, t0) for formulation.tensions from the tail of p (None, None: mech's own)."""
+    return formulation.physics_symbols(p[-formulation.N_PHYSICS:]) if model == "linear" else (None, None)
+
+
 def _worst_pose_problem(mech, model):
-    """max w . T over one pose (theta_s, theta_p) at fixed (a, b): p = (a, b, w1..w4).
+    return _worst_pose_nlp(_nlp_key(mech, model), model)
+
+
+@functools.lru_cache(maxsize=16)
+def _worst_pose_nlp(mech, model):
+    """max w . T over one pose (theta_s, theta_p) at fixed (a, b): p = (a, b, w1..w4[, physics]).
 
     Returns the solver, the tension block and T(x, p): all four tensions at a solution x.
     """
     z = ca.MX.sym("z", 2)
-    p = ca.MX.sym("p", 6)
+    p = ca.MX.sym("p", 6 + (formulation.N_PHYSICS if model == "linear" else 0))
     m, h = mech.payload.nominal
-    blk = formulation.tensions(mech, model, z[0], z[1], m, h, p[0], p[1])
+    spring, t0 = _physics(p, model)
+    blk = formulation.tensions(mech, model, z[0], z[1], m, h, p[0], p[1], t0=t0, spring=spring)
     x = ca.vertcat(z, blk.variables)
     # Two variables on the linear spine: the SQP's case. With the elastica's collocation block
-    # (equality constrained) CasADi's SQP is not reliable; IPOPT is.
-    # Compiling the elastica's version takes ~20 s (its Hessian); it is solved a few hundred times
-    # at most, ~10 ms each in the VM.
-    solver = _nlp(f"worst_pose_{model}", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:])), "g": blk.equations},
-                  "sqp" if model == "linear" else "ipopt", jit=model == "linear")
+    # (equality constrained) CasADi's SQP is not reliable; IPOPT is. Compiling the elastica's
+    # version takes ~11 s once (its Hessian; then the disk cache serves it) and halves a min-max
+    # elastica design (6 s in CasADi's VM, 3 s compiled, measured).
+    solver = _nlp(f"worst_pose_{model}", {"x": x, "p": p, "f": -(ca.dot(blk.T, p[2:6])), "g": blk.equations},
+                  "sqp" if model == "linear" else "ipopt")
     return solver, blk, ca.Function("worst_pose_T", [x, p], [blk.T])
 
 
@@ -364,7 +399,7 @@ def _continuous_max(mech, measure, model, a, b, ts, tp, T_grid, starts=2):
             continue
         picked.append(k)
         w = np.ones(4) if measure == "sum" else np.eye(4)[int(np.nanargmax(T_grid[k]))]
-        p = [a, b, *w]
+        p = [a, b, *w, *_physics_p(mech, model)]
         x0 = np.concatenate([[ts[k], tp[k]], _pose_start(mech, model, blk, tp[k], a, b)])
         sol = solver(x0=x0, p=p,
                      lbx=np.concatenate([[max(ts[k] - dts, 0.0), max(tp[k] - dtp, 1e-6)], np.full(n_extra, -np.inf)]),
@@ -383,17 +418,22 @@ def _continuous_max(mech, measure, model, a, b, ts, tp, T_grid, starts=2):
     return best
 
 
-@functools.lru_cache(maxsize=32)
 def _epigraph_problem(mech, measure, model, kind, K):
+    return _epigraph_nlp(_nlp_key(mech, model), measure, model, kind, K)
+
+
+@functools.lru_cache(maxsize=32)
+def _epigraph_nlp(mech, measure, model, kind, K):
     """min z over (a, b, z) s.t. measure(pose_k) <= z and the limits at K pose slots.
 
-    p = (theta_s[K], theta_p[K]); a slot is switched off by unbounding its rows (lbg, ubg).
+    p = (theta_s[K], theta_p[K][, physics]); a slot is switched off by unbounding its rows (lbg, ubg).
     """
     x = ca.MX.sym("x", 3)
-    p = ca.MX.sym("p", 2 * K)
+    p = ca.MX.sym("p", 2 * K + (formulation.N_PHYSICS if model == "linear" else 0))
     a, b, z = x[0] * _SCALE, x[1] * _SCALE, x[2]
     m, h = mech.payload.nominal
-    blk = formulation.tensions(mech, model, p[:K].T, p[K:].T, m, h, a, b)
+    spring, t0 = _physics(p, model)
+    blk = formulation.tensions(mech, model, p[:K].T, p[K:2 * K].T, m, h, a, b, t0=t0, spring=spring)
     epi = ca.vec(ca.sum1(blk.T) - z) if measure == "sum" else ca.vec(blk.T - z)
     g = ca.vertcat(blk.equations, epi, ca.vec(blk.T))
     solver = _nlp(f"design_minmax_{kind}_{K}", {"x": ca.vertcat(x, blk.variables), "p": p, "f": z, "g": g}, kind)
@@ -433,7 +473,7 @@ def _epigraph_solve(mech, measure, model, kind, active, x0, z0):
     lbx, ubx = _bounds(mech)
     n_extra = blk.variables.numel()
     zeta0 = _pose_start(mech, model, blk, tp, *(np.asarray(x0[:2]) * _SCALE))
-    sol = solver(x0=np.concatenate([x0[:2], [z0], zeta0]), p=np.concatenate([ts, tp]),
+    sol = solver(x0=np.concatenate([x0[:2], [z0], zeta0]), p=np.concatenate([ts, tp, _physics_p(mech, model)]),
                  lbx=np.concatenate([lbx, [-np.inf], np.full(n_extra, -np.inf)]),
                  ubx=np.concatenate([ubx, [np.inf], np.full(n_extra, np.inf)]), lbg=lbg, ubg=ubg)
     return sol, solver

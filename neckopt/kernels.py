@@ -8,8 +8,13 @@ here, compiled through the disk cache (cache.py) and called through ctypes on nu
 call keeps its work memory on its own stack, so one loaded kernel serves any number of threads.
 
 The trigonometry of theta_s and theta_p stays out of the inner loop (geometry accepts (cos, sin)
-pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s).
-If the C compiler is missing, or NECKOPT_JIT=0, the same Functions run in CasADi's VM.
+pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s). On theta_s
+grids that the paper's layout's symmetries map onto themselves (SPEC 4's, NS a multiple of 4) the
+kernel evaluates one eighth of the poses and the quarter turn and the mirror give the rest
+(grid_symmetry; tests/test_statics.py compares every pose with its direct evaluation).
+The spring enters the linear kernels only as inputs (F2; the SPRING numbers), so every spring of
+a sweep runs the same compiled code. If the C compiler is missing, or NECKOPT_JIT=0, the same
+Functions run in CasADi's VM.
 """
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ import numpy as np
 from . import cache, geometry, spring
 from .cache import jit_enabled  # noqa: F401  (re-exported: bench reports it)
 from .config import Limits, Mechanism, Payload
-from .model import INPLANE, _balance, build_elastica, build_model
+from .model import INPLANE, SPRING, _balance, build_elastica, parametric_function, spring_values
 
 #: Keys (distinct theta_p, t0, m, h) per call of the in-plane map in the VM; batches are padded to it.
 CHUNK = 20
@@ -89,26 +94,27 @@ def physics(mech: Mechanism) -> Mechanism:
                                spring_bounds=(), source="")
 
 
-def _pose_kernel(mech: Mechanism) -> ca.Function:
+def _pose_kernel(gravity: float) -> ca.Function:
     """One pose from its in-plane solution: T[4], l[4] and max |six balance components|.
 
-    Inputs: (cos, sin) of theta_s; theta_p with its (cos, sin); s0, F1, M, S, delta; t0, m, h, a, b.
+    Inputs: (cos, sin) of theta_s; theta_p with its (cos, sin); s0, F1, M, S, delta; t0, m, h, a, b;
+    the spring's compression F2 (17) at t0. The spring enters only through F2, so one compiled
+    kernel serves every spring (a sweep over springs loads it once).
     """
-    cs, ss, tp, cp, sp, s0, F1, M, S, delta, t0, m, h, a, b = syms = [
+    cs, ss, tp, cp, sp, s0, F1, M, S, delta, t0, m, h, a, b, F2 = syms = [
         ca.SX.sym(n) for n in ("cos_s", "sin_s", "theta_p", "cos_p", "sin_p", "s0", "F1", "M", "S",
-                               "delta", "t0", "m", "h", "a", "b")]
+                               "delta", "t0", "m", "h", "a", "b", "F2")]
     V, _ = geometry.cable_vectors((cs, ss), (cp, sp), t0, s0, a, b)
     lengths = geometry.column_norms(V)
     Tprime = S + delta / 2 * geometry.anchor_cosines((cs, ss))
-    F2 = spring.compression_load(mech.spring, t0)
-    r = _balance((cs, ss), (cp, sp), t0, m, h, a, b, s0, F1, M, Tprime, mech.gravity, F2)
+    r = _balance((cs, ss), (cp, sp), t0, m, h, a, b, s0, F1, M, Tprime, gravity, F2)
     return ca.Function("pose_kernel", syms, [Tprime * lengths, lengths, ca.mmax(ca.fabs(r))],
                        [s.name() for s in syms], ["T", "l", "r"])
 
 
 _POSE_LOOPS = r"""
-/* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the five scalars
-   (t0, m, h, a, b) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
+/* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the six scalars
+   (t0, m, h, a, b, F2) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
 void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
                   const double* sc, double* T, double* l, double* r) {
   long long j;
@@ -117,7 +123,7 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
     KERNEL_MEMORY
     long long k, i;
     for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
-    for (i = 0; i < 5; ++i) arg[10 + i] = sc + i;
+    for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
     for (k = 0; k < ns; ++k) {
       long long n = j * ns + k;
       arg[0] = cs + k; arg[1] = ss + k;
@@ -127,7 +133,50 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
   }
 }
 
-/* Arbitrary poses: every input given per pose (`in` is 15 x n, row-major: one input per row). */
+/* The same grid over 4 nq angles theta_s that a quarter turn maps onto themselves (theta_s[k + nq]
+   = theta_s[k] + pi/2): the kernel runs on the first nq, and the paper's layout, invariant under a
+   quarter turn about z, gives the rest. At theta_s + t pi/2 cable (i + t) mod 4 takes cable i's
+   tension and length; the six residual components turn with the pose (x, y -> -y, x), so their
+   max abs is the same. With `mirror` (theta_s[0] = 0 and theta_s[nq - k] = pi/2 - theta_s[k]) the
+   layout's mirror image in the 45 deg plane, which reverses the cables' order, gives the second
+   half of the first quarter too (the residual's components change sign, not size).
+   `cs`, `ss` hold the first nq angles; T, l, r are (np, 4 nq, ...). */
+void neckopt_grid_quarter(long long nq, long long np, const double* cs, const double* ss, const double* pp,
+                          const double* sc, double* T, double* l, double* r, long long mirror) {
+  long long j;
+  #pragma omp parallel for schedule(static) if (4 * nq * np >= PARALLEL_MIN)
+  for (j = 0; j < np; ++j) {
+    KERNEL_MEMORY
+    long long k, i, t;
+    for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
+    for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
+    for (k = 0; k < nq; ++k) {
+      long long n = 4 * j * nq + k;
+      if (mirror && 2 * k > nq) {
+        long long src = 4 * j * nq + (nq - k);
+        for (i = 0; i < 4; ++i) {
+          T[4 * n + i] = T[4 * src + 3 - i];
+          l[4 * n + i] = l[4 * src + 3 - i];
+        }
+        r[n] = r[src];
+      } else {
+        arg[0] = cs + k; arg[1] = ss + k;
+        res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
+        KERNEL(arg, res, iw, w, 0);
+      }
+      for (t = 1; t < 4; ++t) {
+        long long m = n + t * nq;
+        for (i = 0; i < 4; ++i) {
+          T[4 * m + (i + t) % 4] = T[4 * n + i];
+          l[4 * m + (i + t) % 4] = l[4 * n + i];
+        }
+        r[m] = r[n];
+      }
+    }
+  }
+}
+
+/* Arbitrary poses: every input given per pose (`in` is 16 x n, row-major: one input per row). */
 void neckopt_poses(long long n, const double* in, double* T, double* l, double* r) {
   long long k;
   #pragma omp parallel for schedule(static) if (n >= PARALLEL_MIN)
@@ -149,12 +198,19 @@ class PoseLoops:
     def __init__(self, kernel: ca.Function):
         self.lib = _compiled("pose", kernel, _POSE_LOOPS, 4096, {
             "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 7,
+            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 7 + [ctypes.c_longlong],
             "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4})
 
-    def grid(self, cs, ss, pp, sc):
+    def grid(self, cs, ss, pp, sc, symmetry: int = 0):
+        """symmetry (see grid_symmetry): 1, the 4 nq angles of cs, ss are closed under the quarter
+        turn (only their first nq are evaluated); 2, also under the mirror of the first quarter."""
         ns, np_ = len(cs), len(pp)
         T, l, r = np.empty((np_, ns, 4)), np.empty((np_, ns, 4)), np.empty((np_, ns))
-        self.lib.neckopt_grid(ns, np_, *(np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)), T, l, r)
+        args = [np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)]
+        if symmetry:
+            self.lib.neckopt_grid_quarter(ns // 4, np_, *args, T, l, r, int(symmetry == 2))
+        else:
+            self.lib.neckopt_grid(ns, np_, *args, T, l, r)
         return T, l, r
 
     def poses(self, columns):
@@ -175,7 +231,7 @@ class VMLoops:
     def __init__(self, kernel: ca.Function):
         self.kernel = kernel
 
-    def grid(self, cs, ss, pp, sc):
+    def grid(self, cs, ss, pp, sc, symmetry: int = 0):
         ns, np_ = len(cs), len(pp)
         cols = [np.tile(cs, np_), np.tile(ss, np_)] + [np.repeat(pp[:, i], ns) for i in range(8)] + \
             [np.full(ns * np_, v) for v in sc]
@@ -259,12 +315,12 @@ class VMMap:
 
 
 def pose_loops(mech: Mechanism):
-    return _pose_loops(physics(mech))
+    return _pose_loops(float(mech.gravity))
 
 
 @functools.lru_cache(maxsize=16)
-def _pose_loops(mech: Mechanism):
-    kernel = _pose_kernel(mech)
+def _pose_loops(gravity: float):
+    kernel = _pose_kernel(gravity)
     if jit_enabled():
         try:
             return PoseLoops(kernel)
@@ -273,31 +329,39 @@ def _pose_loops(mech: Mechanism):
     return VMLoops(kernel)
 
 
-def _inplane_outputs(mech: Mechanism, spine: str) -> ca.Function:
-    """q[6] -> (s0, F1, M, S, delta, equation residual, spine residual) for one key."""
-    q = ca.MX.sym("q", len(INPLANE))
-    args = ca.vertsplit(q)
+def _inplane_outputs(key, spine: str) -> ca.Function:
+    """q -> (s0, F1, M, S, delta, equation residual, spine residual) for one key.
+
+    linear: q[9] = (theta_p, t0, m, h, a, b) and the SPRING numbers (key: gravity), one kernel for
+    every spring; elastica: q[6] (key: the physics, whose spring its collocation is built with).
+    """
     if spine == "linear":
-        model = build_model(mech)
-        s0, F1, M, S, delta, disc = model.linear_inplane(*args)
-        ends = ca.fabs(model.linear_spine(args[0], args[1], s0, F1, M))
+        linear_inplane = parametric_function("linear_inplane", key)
+        q = ca.MX.sym("q", linear_inplane.n_in())
+        args = ca.vertsplit(q)
+        spring_args = args[len(INPLANE):]
+        s0, F1, M, S, delta, disc = linear_inplane(*args)
+        ends = ca.fabs(parametric_function("linear_spine", key)(args[0], args[1], s0, F1, M, *spring_args))
         spine_r = ca.fmax(ends[0], ends[1] * args[1])
         eq = disc                      # < 0: no real root of (25), no equilibrium
     else:
-        em = build_elastica(mech)
+        q = ca.MX.sym("q", len(INPLANE))
+        args = ca.vertsplit(q)
+        em = build_elastica(key)
         s0, F1, M, S, delta, s, eq = em.inplane(*args)
         spine_r = em.offnode(args[0], args[1], s0, F1, M, s)
     return ca.Function(f"inplane_{spine}", [q], [ca.vertcat(s0, F1, M, S, delta, eq, spine_r)])
 
 
 def inplane_kernel(mech: Mechanism, spine: str):
-    """The in-plane solve of K keys (K x 6 -> K x 7), compiled or in the VM."""
-    return _inplane_kernel(physics(mech), spine)
+    """The in-plane solve of K keys (K x 6, and the SPRING numbers for the linear spine -> K x 7),
+    compiled or in the VM."""
+    return _inplane_kernel(float(mech.gravity) if spine == "linear" else physics(mech), spine)
 
 
 @functools.lru_cache(maxsize=16)
-def _inplane_kernel(mech: Mechanism, spine: str):
-    f = _inplane_outputs(mech, spine)
+def _inplane_kernel(key, spine: str):
+    f = _inplane_outputs(key, spine)
     if jit_enabled():
         try:
             # The closed form takes microseconds: a thread team would cost more than it saves.
@@ -309,7 +373,10 @@ def _inplane_kernel(mech: Mechanism, spine: str):
 
 def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
     """keys (K x 6: theta_p, t0, m, h, a, b) -> K x 7 (s0, F1, M, S, delta, eq, spine residual)."""
-    return inplane_kernel(mech, spine)(np.asarray(keys, dtype=float).reshape(-1, len(INPLANE)))
+    keys = np.asarray(keys, dtype=float).reshape(-1, len(INPLANE))
+    if spine == "linear":
+        keys = np.column_stack([keys, np.broadcast_to(spring_values(mech.spring), (len(keys), len(SPRING)))])
+    return inplane_kernel(mech, spine)(keys)
 
 
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,
@@ -318,7 +385,31 @@ def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndar
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
     pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])
-    return pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp, np.array([t0, m, h, a, b], dtype=float))
+    F2 = spring.compression_load(mech.spring, t0)
+    return pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp, np.array([t0, m, h, a, b, F2], dtype=float),
+                                 grid_symmetry(theta_s))
+
+
+#: How close the grid's angles must be to their images under the layout's symmetries for the
+#: grid to count as closed under them (rad; 2 pi k / NS rounds to ~1e-15).
+SYMMETRY_TOL = 1e-12
+
+
+def grid_symmetry(theta_s: np.ndarray) -> int:
+    """Which of the paper's layout's symmetries map the theta_s grid onto itself: 0 none; 1 the
+    quarter turn (4 blocks of nq with theta_s[k + t nq] = theta_s[k] + t pi/2); 2 that and the
+    mirror in the 45 deg plane (theta_s[0] = 0, theta_s[nq - k] = pi/2 - theta_s[k]), as SPEC 4's
+    grids with NS a multiple of 4. To SYMMETRY_TOL."""
+    ts = np.asarray(theta_s, dtype=float)
+    ns = len(ts)
+    if ns < 4 or ns % 4:
+        return 0
+    blocks = ts.reshape(4, ns // 4)
+    if not np.all(np.abs(blocks - blocks[0] - np.pi / 2 * np.arange(4)[:, None]) <= SYMMETRY_TOL):
+        return 0
+    first = blocks[0]
+    mirrored = abs(first[0]) <= SYMMETRY_TOL and np.all(np.abs(first[1:] + first[:0:-1] - np.pi / 2) <= SYMMETRY_TOL)
+    return 2 if mirrored else 1
 
 
 def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, b=None):
@@ -329,6 +420,7 @@ def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, 
     n = len(theta_s)
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
+    F2 = spring.compression_load(mech.spring, np.asarray(t0, dtype=float))
     cols = [np.cos(theta_s), np.sin(theta_s), theta_p, np.cos(theta_p), np.sin(theta_p),
-            *sol[:, :5].T, *(np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in (t0, m, h, a, b))]
+            *sol[:, :5].T, *(np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in (t0, m, h, a, b, F2))]
     return pose_loops(mech).poses(cols)

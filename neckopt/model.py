@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -119,6 +120,51 @@ def closed_form(sp, gravity: float) -> ClosedForm:
                       (s0_cf, F1_cf, M_cf, Sd[0], Sd[1], disc))
 
 
+#: The spring's numbers the paper's model depends on (through F2 (17) and beta): K, l0, beta0.
+SPRING = ("rate", "free_length", "beta0")
+
+
+def spring_values(sp) -> list[float]:
+    """The SPRING numbers of a config.Spring."""
+    return [float(sp.rate), float(sp.free_length), float(sp.beta0)]
+
+
+@functools.lru_cache(maxsize=4)
+def parametric(g: float) -> dict:
+    """The Model's Functions with the spring symbolic: name -> (inputs, outputs, input names,
+    output names), SX, the SPRING symbols last among the inputs. Built once per gravity; a
+    spring's Model substitutes its numbers (bit-identical to building it with them, ~20x faster)."""
+    spring_syms = _symbols(SPRING)
+    cf = closed_form(SimpleNamespace(**dict(zip(SPRING, spring_syms))), g)
+    theta_s, theta_p, t0, m, h, a, b = pose = cf.pose
+    s0, F1, M, S, delta = unknowns = cf.unknowns
+    T, lengths = cf.T, cf.lengths
+    inplane_args = [theta_p, t0, m, h, a, b]
+    P, c, d = spring.linear_end_conditions(cf.F2, cf.beta, t0, theta_p)
+    ends = P @ ca.vertcat(M, F1) + c * s0 + d
+    specs = {
+        "balance": ([*pose, s0, F1, M, T], [_balance(*pose, s0, F1, M, T / lengths, g, cf.F2)],
+                    [*POSE, "s0", "F1", "M", "T"], ["r"]),
+        "cables": ([theta_s, theta_p, t0, s0, a, b], [lengths], ["theta_s", "theta_p", "t0", "s0", "a", "b"], ["l"]),
+        "tensions": ([theta_s, theta_p, t0, s0, S, delta, a, b], [cf.Tprime * lengths, lengths],
+                     ["theta_s", "theta_p", "t0", "s0", "S", "delta", "a", "b"], ["T", "l"]),
+        "inplane_equations": ([*inplane_args, *unknowns], [cf.planar], [*INPLANE, "s0", "F1", "M", "S", "delta"],
+                              ["r"]),
+        "linear_inplane": (inplane_args, list(cf.solution), list(INPLANE), ["s0", "F1", "M", "S", "delta", "disc"]),
+        "linear_spine": ([theta_p, t0, s0, F1, M], [ends], ["theta_p", "t0", "s0", "F1", "M"], ["r"]),
+    }
+    return {k: (ins + spring_syms, outs, names + list(SPRING), out_names)
+            for k, (ins, outs, names, out_names) in specs.items()}
+
+
+@functools.lru_cache(maxsize=16)
+def parametric_function(name: str, g: float) -> ca.Function:
+    """One of the Model's Functions with the SPRING numbers as its last inputs (one compiled
+    kernel for every spring: kernels.py)."""
+    ins, outs, names, out_names = parametric(g)[name]
+    return ca.Function(name, ins, outs, names, out_names)
+
+
 def build_model(mech: Mechanism) -> Model:
     """The mechanism's Functions, built once per spring and gravity (all they depend on: radii,
     payload and pose are their inputs), so variants of a config share them."""
@@ -127,30 +173,18 @@ def build_model(mech: Mechanism) -> Model:
 
 @functools.lru_cache(maxsize=32)
 def _build_model(sp, g: float) -> Model:
-    cf = closed_form(sp, g)
-    theta_s, theta_p, t0, m, h, a, b = pose = cf.pose
-    s0, F1, M, S, delta = unknowns = cf.unknowns
-    T, lengths = cf.T, cf.lengths
-
-    r = _balance(*pose, s0, F1, M, T / lengths, g, cf.F2)
-    balance = ca.Function("balance", [*pose, s0, F1, M, T], [r], [*POSE, "s0", "F1", "M", "T"], ["r"])
-    cables = ca.Function("cables", [theta_s, theta_p, t0, s0, a, b], [lengths],
-                         ["theta_s", "theta_p", "t0", "s0", "a", "b"], ["l"])
-    tensions = ca.Function("tensions", [theta_s, theta_p, t0, s0, S, delta, a, b],
-                           [cf.Tprime * lengths, lengths],
-                           ["theta_s", "theta_p", "t0", "s0", "S", "delta", "a", "b"], ["T", "l"])
-    inplane_args = [theta_p, t0, m, h, a, b]
-    inplane_equations = ca.Function("inplane_equations", [*inplane_args, *unknowns], [cf.planar],
-                                    [*INPLANE, "s0", "F1", "M", "S", "delta"], ["r"])
-    linear_inplane = ca.Function(
-        "linear_inplane", inplane_args, list(cf.solution),
-        list(INPLANE), ["s0", "F1", "M", "S", "delta", "disc"])
-
-    P, c, d = spring.linear_end_conditions(cf.F2, cf.beta, t0, theta_p)
-    ends = P @ ca.vertcat(M, F1) + c * s0 + d
-    linear_spine = ca.Function("linear_spine", [theta_p, t0, s0, F1, M], [ends],
-                               ["theta_p", "t0", "s0", "F1", "M"], ["r"])
-    return Model(g, balance, cables, tensions, inplane_equations, linear_inplane, linear_spine)
+    specs = parametric(g)
+    n_spring = len(SPRING)
+    spring_syms = next(iter(specs.values()))[0][-n_spring:]
+    names = list(Model.__dataclass_fields__)[1:]
+    flat = [e for k in names for e in specs[k][1]]
+    flat = ca.substitute(flat, spring_syms, [ca.SX(v) for v in spring_values(sp)])
+    functions, at = [], 0
+    for k in names:
+        ins, outs, in_names, out_names = specs[k]
+        functions.append(ca.Function(k, ins[:-n_spring], flat[at:at + len(outs)], in_names[:-n_spring], out_names))
+        at += len(outs)
+    return Model(g, *functions)
 
 
 @dataclass(frozen=True)

@@ -115,6 +115,15 @@ def nlp_solver(name: str, nlp: dict, kind: str = "ipopt", ipopt_options: dict | 
     return Solver(symbolic())
 
 
+def nlp_variant(solver: Solver, name: str, ipopt_options: dict | None = None) -> Solver:
+    """The IPOPT NLP of `solver` (built in the VM) under other options, with the derivative
+    Functions `solver` generated passed in: generating them is most of a large NLP's build."""
+    f = solver.function
+    derivatives = {k: f.get_function(v) for k, v in (("hess_lag", "nlp_hess_l"), ("jac_g", "nlp_jac_g"),
+                                                     ("grad_f", "nlp_grad_f"))}
+    return Solver(ca.nlpsol(name, "ipopt", f.oracle(), {**merge_options(ipopt_options), **derivatives}))
+
+
 def _nlp_spec(nlp: dict) -> str:
     """The NLP's expressions serialised (deterministic for the same expressions, ~1 ms)."""
     x = nlp["x"]

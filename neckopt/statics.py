@@ -250,14 +250,37 @@ def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, mo
     keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
     sol, status_p = _inplane_keys(mech, model, keys)
     T, l, residual = kernels.grid(mech, ts1, tp1, sol, t0, m, h)
+    return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual)
+
+
+def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual) -> Solutions:
+    """_finish for the tensor grid: T, l, residual (NP, NS, ...) per pose, the rest per theta_p.
+
+    Where every pose balances within the base tolerance (the usual case) the verdicts are those of
+    the theta_p rows (buckling, branch and in-plane status do not depend on theta_s), taken once
+    per row; otherwise every pose is judged (the per-pose tolerance and messages of _finish).
+    What a grid shares is not copied per pose: t0, m, h, F2 and the iterations are read-only views.
+    """
     ns, np_ = len(ts1), len(tp1)
-    rep = np.repeat(np.arange(np_), ns)
     n = ns * np_
-    ts, tp = np.tile(ts1, np_), tp1[rep]
-    return _finish(mech, model, BATCH_METHOD[model], ts, tp, np.full(n, t0), np.full(n, m), np.full(n, h),
-                   s0=sol[rep, 0], F1=sol[rep, 1], M=sol[rep, 2], T=T.reshape(n, 4), l=l.reshape(n, 4),
-                   status=status_p[rep], spine_residual=sol[rep, 6], iterations=np.zeros(n, dtype=int),
-                   messages=("",) * n, residual=residual.ravel(), inplane_residual=sol[rep, 5])
+    per_p = (lambda v: np.repeat(v, ns))      # noqa: E731  (the in-plane numbers belong to theta_p)
+    shared = (lambda v, dtype=float: np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))  # noqa: E731
+    method = BATCH_METHOD[model]
+    poses = dict(ts=np.tile(ts1, np_), tp=per_p(tp1), t0s=shared(t0), ms=shared(m), hs=shared(h))
+    numbers = dict(s0=per_p(sol[:, 0]), F1=per_p(sol[:, 1]), M=per_p(sol[:, 2]), T=T.reshape(n, 4),
+                   l=l.reshape(n, 4), spine_residual=per_p(sol[:, 6]), residual=residual.ravel())
+    # only the messages of poses the in-plane solve lost quote its residual
+    lost = not (status_p == CODE["solved"]).all()
+    tol = RESIDUAL_RTOL * float(_load_scale(mech, t0, m))
+    if not ((numbers["residual"] <= tol).all() and np.isfinite(numbers["T"]).all()):
+        return _finish(mech, model, method, **poses, **numbers, status=per_p(status_p), iterations=shared(0, int),
+                       messages=("",) * n, inplane_residual=per_p(sol[:, 5]) if lost else None)
+    rows = np.full(np_, t0), np.full(np_, m)
+    code_p, messages_p = _verdicts(mech, model, tp1, *rows, sol[:, 0], T[:, 0], residual.max(axis=1), status_p,
+                                   sol[:, 6], (), sol[:, 5] if lost else None)
+    messages = ("",) * n if not any(messages_p) else tuple(np.repeat(np.array(messages_p, dtype=object), ns))
+    return _assemble(mech, model, method, **poses, **numbers, code=per_p(code_p), iterations=shared(0, int),
+                     messages=messages)
 
 
 def _load_scale(mech, t0, mass):
@@ -351,6 +374,15 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
                                                    mech.platform_radius, *_columns([s0, F1, M]),
                                                    ca.DM(np.reshape(T, (1, -1)))))
         residual = np.max(np.abs(r), axis=0)
+    code, messages = _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual, messages,
+                               inplane_residual)
+    return _assemble(mech, model, method, ts, tp, t0s, ms, hs, s0=s0, F1=F1, M=M, T=T, l=l, residual=residual,
+                     spine_residual=spine_residual, code=code, iterations=iterations, messages=messages)
+
+
+def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual, messages,
+              inplane_residual) -> tuple[np.ndarray, tuple]:
+    """The int8 status code of every pose and the messages of those not solved (see _finish)."""
     code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
         np.array([CODE[str(v)] for v in status], dtype=np.int8)
     code_in = code.copy()
@@ -389,10 +421,20 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
         warn = (code <= CODE["acceptable"]) & ((2 * math.pi / x) ** 2 - 1 < BUCKLING_WARN_MARGIN)
     messages = _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol,
                          spine_residual, inplane_residual, x, unbalanced, unresolved, off_branch, warn)
+    return code, messages
+
+
+def _assemble(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, residual, spine_residual, code,
+              iterations, messages) -> Solutions:
+    """The Solutions of judged poses: NaN numbers where a pose is not a success."""
+    same = bool(len(t0s) and (t0s == t0s[0]).all())
+    t0_eval = t0s[:1] if same else t0s
     dead = code > CODE["acceptable"]
-    status = np.full(len(code), STATUSES[code[0]], dtype=STATUS_DTYPE) if len(code) and (code == code[0]).all() \
+    # One status for the whole batch (a grid inside the workspace): a read-only view, not n strings.
+    status = np.broadcast_to(_STATUS_NAMES[code[0]], code.shape) if len(code) and (code == code[0]).all() \
         else _STATUS_NAMES[code]
-    F2 = np.broadcast_to(np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float), t0s.shape).copy()
+    F2 = np.broadcast_to(np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float), t0s.shape)
+    F2 = F2 if same else F2.copy()
     s0, F1, M, T, l = (np.asarray(v, dtype=float) for v in (s0, F1, M, T, l))
     if dead.any():
         s0, F1, M, T, l = (np.where(dead if v.ndim == 1 else dead[:, None], np.nan, v)

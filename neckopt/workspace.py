@@ -256,33 +256,59 @@ def _payload_nlp(mech, spine, ts, tp, t0, sense, start):
     """
     n = len(ts)
     K = 4 * n
-    solver, blk = _payload_problem(_geometry_only(mech), spine, K, float(t0))
+    solver, blk = _payload_problem(_nlp_key(mech, spine), spine, K, _nlp_t0(spine, t0))
     rep = np.repeat(np.arange(n), 4)
     (m0, m1), (h0, h1) = mech.payload.mass, mech.payload.com_height
     n_extra = blk.variables.numel()
     xy = start.reshape(K, 2)
     zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[rep], xy[:, 0], xy[:, 1], mech.base_radius,
                                                         mech.platform_radius, t0))).ravel()
-    sol = solver(x0=np.concatenate([xy.ravel(), zeta0]), p=np.concatenate([ts[rep], tp[rep], [sense]]),
+    sol = solver(x0=np.concatenate([xy.ravel(), zeta0]),
+                 p=np.concatenate([ts[rep], tp[rep], [sense], _physics_p(mech, spine, t0)]),
                  lbx=np.concatenate([np.tile([m0, h0], K), np.full(n_extra, -np.inf)]),
                  ubx=np.concatenate([np.tile([m1, h1], K), np.full(n_extra, np.inf)]), lbg=0, ubg=0)
     xs = np.array(sol["x"]).ravel()[:2 * K].reshape(K, 2)
     return xs.reshape(n, 4, 2), solver_status(solver), solver_iterations(solver)
 
 
-def _geometry_only(mech: Mechanism) -> Mechanism:
-    """The config without what the payload NLP takes at call time (payload box, limits, name)."""
-    return mech.replace(name="", source="", limits=Limits(0.0, None), payload=Payload((0.0, 0.0), (0.0, 0.0)))
+def _nlp_key(mech: Mechanism, spine: str) -> Mechanism:
+    """What the workspace's NLPs depend on: not the payload box, limits or name (call-time
+    bounds); on the linear spine not the spring, t0 or radii either (parameters: _physics_p), so
+    every spring, height and design of a sweep shares them."""
+    key = mech.replace(name="", source="", limits=Limits(0.0, None), payload=Payload((0.0, 0.0), (0.0, 0.0)))
+    return formulation.shared(key).replace(base_radius=0.0, platform_radius=0.0) if spine == "linear" else key
+
+
+def _nlp_t0(spine: str, t0: float) -> float:
+    """The t0 an NLP is built with: a parameter on the linear spine (0: unused), baked otherwise."""
+    return 0.0 if spine == "linear" else float(t0)
+
+
+#: The linear NLPs' parameters after their own: formulation.physics_values, then a, b.
+N_LINEAR = formulation.N_PHYSICS + 2
+
+
+def _physics_p(mech: Mechanism, spine: str, t0: float) -> list[float]:
+    return [*formulation.physics_values(mech, t0), mech.base_radius, mech.platform_radius] if spine == "linear" else []
+
+
+def _physics(mech: Mechanism, spine: str, t0: float, q):
+    """(spring, t0, a, b) for formulation.tensions: from the parameters q (linear) or mech's own."""
+    if spine != "linear":
+        return None, t0, mech.base_radius, mech.platform_radius
+    spring, t0_sym = formulation.physics_symbols(q[:formulation.N_PHYSICS])
+    return spring, t0_sym, q[formulation.N_PHYSICS], q[formulation.N_PHYSICS + 1]
 
 
 @functools.lru_cache(maxsize=8)
 def _payload_problem(mech: Mechanism, spine: str, K: int, t0: float):
     """The payload-extremes NLP for K (pose, cable) pairs, built and compiled once per size:
-    p = (theta_s[K], theta_p[K], sense); pair k optimises cable k mod 4."""
+    p = (theta_s[K], theta_p[K], sense[, physics, a, b]); pair k optimises cable k mod 4."""
     x = ca.MX.sym("x", 2, K)
-    p = ca.MX.sym("p", 2 * K + 1)
-    blk = formulation.tensions(mech, spine, p[:K].T, p[K:2 * K].T, x[0, :], x[1, :],
-                               mech.base_radius, mech.platform_radius, t0=t0)
+    n_phys = N_LINEAR if spine == "linear" else 0
+    p = ca.MX.sym("p", 2 * K + 1 + n_phys)
+    spring, t0, a, b = _physics(mech, spine, t0, p[2 * K + 1:])
+    blk = formulation.tensions(mech, spine, p[:K].T, p[K:2 * K].T, x[0, :], x[1, :], a, b, t0=t0, spring=spring)
     pick = np.zeros((4, K))
     pick[np.arange(K) % 4, np.arange(K)] = 1.0
     obj = p[2 * K] * ca.dot(ca.DM(pick), blk.T)
@@ -295,12 +321,15 @@ def _payload_problem(mech: Mechanism, spine: str, K: int, t0: float):
 
 @functools.lru_cache(maxsize=16)
 def _continuous_solver(mech: Mechanism, spine: str, t0: float, sense: float):
-    """Local search for an extreme tension over z = (theta_s, theta_p, m, h); p = w picks the cable."""
+    """Local search for an extreme tension over z = (theta_s, theta_p, m, h); p = (w[, physics,
+    a, b]), w picks the cable."""
     z = ca.MX.sym("z", 4)
-    w = ca.MX.sym("w", 4)
-    blk = formulation.tensions(mech, spine, z[0], z[1], z[2], z[3], mech.base_radius, mech.platform_radius, t0=t0)
+    p = ca.MX.sym("p", 4 + (N_LINEAR if spine == "linear" else 0))
+    w = p[:4]
+    spring, t0, a, b = _physics(mech, spine, t0, p[4:])
+    blk = formulation.tensions(mech, spine, z[0], z[1], z[2], z[3], a, b, t0=t0, spring=spring)
     x = ca.vertcat(z, blk.variables)
-    solver = nlp_solver("continuous_extreme", {"x": x, "p": w, "f": sense * ca.dot(blk.T, w),
+    solver = nlp_solver("continuous_extreme", {"x": x, "p": p, "f": sense * ca.dot(blk.T, w),
                                                "g": blk.equations}, "sqp" if spine == "linear" else "ipopt",
                         _QUIET_IPOPT, jit=spine == "linear")
     return solver, blk
@@ -706,7 +735,7 @@ def _grid_extreme(values, at, ts, tp, pick, source) -> Extreme:
 
 def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, grid_best, starts=4):
     """Local IPOPT from the `starts` worst grid poses, within one grid cell of each."""
-    solver, blk = _continuous_solver(_geometry_only(mech), model, float(t0), sense)
+    solver, blk = _continuous_solver(_nlp_key(mech, model), model, _nlp_t0(model, t0), sense)
     n_extra = blk.variables.numel()
     flat = np.where(np.isnan(values), np.inf if sense > 0 else -np.inf, values).ravel()
     order = np.argsort(sense * flat)[:starts]
@@ -722,7 +751,8 @@ def _continuous(mech, model, t0, values, at, ts, tp, dts, dtp, tp_max, sense, gr
         ubx = [ts[k] + dts, min(tp[k] + dtp, tp_max), m1, h1]
         zeta0 = np.array(blk.start(formulation.group_inputs(mech, tp[k], at[k, i, 0], at[k, i, 1], mech.base_radius,
                                                             mech.platform_radius, t0))).ravel()
-        sol = solver(x0=np.concatenate([[ts[k], tp[k], at[k, i, 0], at[k, i, 1]], zeta0]), p=weights,
+        sol = solver(x0=np.concatenate([[ts[k], tp[k], at[k, i, 0], at[k, i, 1]], zeta0]),
+                     p=np.concatenate([weights, _physics_p(mech, model, t0)]),
                      lbx=np.concatenate([lbx, np.full(n_extra, -np.inf)]),
                      ubx=np.concatenate([ubx, np.full(n_extra, np.inf)]), lbg=0, ubg=0)
         status = solver_status(solver)

@@ -2,11 +2,12 @@
 import dataclasses
 import importlib.util
 import json
+import math
 
 import numpy as np
 import pytest
 
-from neckopt import baselines, bench, design, kernels, load_config, solve_poses
+from neckopt import baselines, bench, design, kernels, load_config, solve_poses, spring
 from neckopt.cli import main
 from neckopt.statics import solve_grid
 from neckopt.workspace import grid_angles
@@ -78,8 +79,9 @@ def test_compiled_and_vm_kernels__agree(mech):
     ts, tp = grid_angles(10, 4, mech.theta_p_max)
     sol = np.column_stack(baselines.linear_inplane(mech, tp, mech.t0))
     pp = np.column_stack([tp, np.cos(tp), np.sin(tp), sol[:, :5]])
-    sc = np.array([mech.t0, 0.05, 0.0, mech.base_radius, mech.platform_radius])
-    vm = kernels.VMLoops(kernels._pose_kernel(mech)).grid(np.cos(ts), np.sin(ts), pp, sc)
+    F2 = spring.compression_load(mech.spring, mech.t0)
+    sc = np.array([mech.t0, 0.05, 0.0, mech.base_radius, mech.platform_radius, F2])
+    vm = kernels.VMLoops(kernels._pose_kernel(mech.gravity)).grid(np.cos(ts), np.sin(ts), pp, sc)
     compiled = kernels.pose_loops(mech).grid(np.cos(ts), np.sin(ts), pp, sc)
     np.testing.assert_allclose(vm[0], compiled[0], rtol=1e-13)      # tensions
     np.testing.assert_allclose(vm[1], compiled[1], rtol=1e-13)      # lengths
@@ -91,8 +93,8 @@ def test_compiled_and_vm_kernels__agree(mech):
     a = np.linspace(0.03, 0.08, k.size)
     cols = [np.cos(TS.ravel()), np.sin(TS.ravel()), TP.ravel(), np.cos(TP.ravel()), np.sin(TP.ravel()),
             *sol[k, :5].T, np.full(k.size, mech.t0), np.full(k.size, 0.05), np.zeros(k.size), a,
-            np.full(k.size, mech.platform_radius)]
-    vm, compiled = kernels.VMLoops(kernels._pose_kernel(mech)).poses(cols), kernels.pose_loops(mech).poses(cols)
+            np.full(k.size, mech.platform_radius), np.full(k.size, F2)]
+    vm, compiled = kernels.VMLoops(kernels._pose_kernel(mech.gravity)).poses(cols), kernels.pose_loops(mech).poses(cols)
     np.testing.assert_allclose(vm[0], compiled[0], rtol=1e-13)
     np.testing.assert_allclose(vm[1], compiled[1], rtol=1e-13)
     assert len(np.unique(compiled[1][:, 0])) == k.size          # each pose its own radius
@@ -115,10 +117,14 @@ def test_bench_quick__json_contract(tmp_path, capsys):
     assert [w["name"] for w in lean] == ["linear_grid"]
     assert lean[0]["lean_ratio"] == pytest.approx(lean[0]["lean_baseline_s"] / lean[0]["neckopt_s"])
     assert "lean baseline" in lean[0]["detail"]
-    # --quick sweeps 2 springs; the overhead is measured on a warm cache: no compiler runs.
+    # --quick sweeps 2 springs; the overhead is measured on a warm cache: no compiler runs. It is
+    # a difference of two timings (a first run less the median of three repeats): with one case
+    # its sign is the solve's noise, so only its bookkeeping is checked here.
     sw = d["workloads"][-1]
     assert sw["extra"]["cases"] == 2 and sw["extra"]["overhead_compiles"] == 0
-    assert 0 < sw["extra"]["solve_s"] and 0 < sw["extra"]["overhead_s"] <= sw["extra"]["overhead_max_s"]
+    assert sw["extra"]["overhead_cases"] == 1 and 0 < sw["extra"]["solve_s"]
+    assert math.isfinite(sw["extra"]["overhead_s"]) and sw["extra"]["overhead_s"] <= sw["extra"]["overhead_max_s"]
+    assert math.isfinite(sw["extra"]["worker_first_s"])
     assert (sw["extra"]["dask_s"] is None) == (importlib.util.find_spec("distributed") is None)
     assert code == 0
     text = out.read_text()

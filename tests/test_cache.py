@@ -140,7 +140,7 @@ def test_clear_caches__empties_every_lru_cache_of_the_package(mech):
     caches = [obj for name, mod in sys.modules.items() if name.startswith("neckopt")
               for obj in vars(mod).values() if callable(getattr(obj, "cache_info", None))]
     assert {c.__name__ for c in caches} >= {"_build_model", "build_elastica", "_pose_loops", "_inplane_kernel",
-                                            "square_problem", "average_problem", "_payload_problem"}
+                                            "square_problem", "_average_nlp", "_payload_problem"}
     assert any(c.cache_info().currsize for c in caches)
     cache.clear_caches()
     assert [c.__name__ for c in caches if c.cache_info().currsize] == []

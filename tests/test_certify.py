@@ -140,3 +140,27 @@ def test_clear_cache__rebuilds_the_same_enclosure(mech):
     g = linear_function(mech, mech.t0)
     assert g is not f
     np.testing.assert_array_equal(enclose(g, *box)[0], before[0])
+
+
+def test_outward_rounding__at_least_one_ulp_and_at_most_three__every_magnitude():
+    # The cheap rounding must never be tighter than np.nextafter (the proof rests on it), and stays
+    # within three ulps of x. Zeros, subnormals, the largest floats and infinities included.
+    from neckopt.certify import _down, _up
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=20000) * 10.0 ** rng.integers(-320, 308, 20000)
+    tiny = np.array([0.0, -0.0, 5e-324, -5e-324, 1e-310, -2.2250738585072014e-308, 2.2250738585072014e-308])
+    x = np.concatenate([x, tiny, [np.finfo(float).max, -np.finfo(float).max, 1.0, -1.0, 2.0 ** -1022]])
+    with np.errstate(over="ignore"):          # the largest floats round out to infinity
+        down, up = _down(x), _up(x)
+
+    def step(v, to, k):
+        for _ in range(k):
+            v = np.nextafter(v, to)
+        return v
+    with np.errstate(over="ignore"):
+        assert np.all(down <= step(x, -np.inf, 1)) and np.all(up >= step(x, np.inf, 1))
+        assert np.all(down >= step(x, -np.inf, 3)) and np.all(up <= step(x, np.inf, 3))
+    with np.errstate(invalid="ignore"):
+        # the infinite bound on the wrong side: no information (NaN, widened by enclose)
+        assert np.isnan(_down(np.inf)) and _down(-np.inf) == -np.inf
+        assert np.isnan(_up(-np.inf)) and _up(np.inf) == np.inf

@@ -16,7 +16,7 @@ import yaml
 
 import neckopt
 from neckopt import codesign, statics
-from neckopt.design import _check_grid, design
+from neckopt.design import _check_grid, design, minmax_objective
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "gao2012_codesign.yaml"
@@ -82,7 +82,10 @@ def test_constraint_jacobian_matches_finite_differences(mech):
 def test_optimum_meets_every_limit_and_beats_the_config(mech, optimum):
     value, ok = _evaluate(mech, optimum.variables)
     assert ok
-    assert value == pytest.approx(optimum.value, rel=1e-7)
+    # The NLP's level is the continuous maximum (the search between the grid's poses added the
+    # poses above the grid's maximum), so the grid's maximum is at most it and a few 1e-6 below.
+    assert optimum.value * (1 - 1e-5) <= value <= optimum.value * (1 + 1e-9)
+    assert optimum.continuous_value == pytest.approx(optimum.value, rel=1e-7)
     # The config as it is (its measured rate 4153 N/m: the formula's 4144 N/m is below the preload).
     config_value, config_ok = _evaluate(mech, codesign.start_values(mech), spring_free=False)
     assert config_ok and optimum.value < config_value
@@ -104,21 +107,24 @@ def test_no_feasible_neighbour_is_better(mech, optimum):
         value, ok = _evaluate(mech, v)
         if ok:
             tried += 1
-            assert value >= best * (1 - 1e-6)
+            # the same measure as the optimum's: the grid's maximum refined between its poses
+            at = codesign.mechanism_of(mech, v, True)
+            assert minmax_objective(at, "max", "linear", at.base_radius, at.platform_radius) >= best * (1 - 1e-6)
     assert tried >= 10
 
 
 def test_anchors_only_matches_the_radii_design(mech):
-    """With the config's spring the co-design is design.py's min-max over (a, b): two codes agree.
-
-    The co-design's maximum is the check grid's (46 x 40 poses); design.py's is the continuous
-    maximum its local search finds between them, a little higher (the optimum's grid max is
-    within 3e-6 relative of it here)."""
+    """With the config's spring the co-design is design.py's min-max over (a, b): two codes agree
+    (both take the maximum over the check grid's 46 x 40 poses refined by the local search between
+    them; the continuous worst pose is 3e-6 relative above the grid's here)."""
     anchors = codesign.codesign(mech.replace(spring_bounds=()), "minmax", "max")
     plain = neckopt.load_config(ROOT / "configs" / "gao2012.yaml")
     ref = design(plain, "minmax", "max")
     assert anchors.success
-    assert ref.value * (1 - 1e-5) <= anchors.value <= ref.value * (1 + 1e-9)
+    # each stops its exchange within its own tolerance of the continuous maximum: design.py's
+    # EXCHANGE_RTOL (1e-6), the co-design's 1e-7
+    assert abs(anchors.value - ref.value) <= 1.1e-6 * ref.value
+    assert anchors.continuous_value > anchors.grid_value * (1 + 1e-6)
     assert anchors.variables["base_radius"] == pytest.approx(ref.a, abs=1e-6)
     assert anchors.variables["platform_radius"] == pytest.approx(ref.b, abs=1e-6)
 
@@ -157,7 +163,8 @@ def test_each_limit_sets_an_optimum(mech, optimum, name):
     least = res.limits["min_limit_margins"][name]
     assert least >= 0                                   # met on the smooth centreline
     value, ok = _evaluate(tight, res.variables)
-    assert ok and value == pytest.approx(res.value, rel=1e-7)
+    assert ok and res.value * (1 - 1e-5) <= value <= res.value * (1 + 1e-9)     # the grid's max: see above
+    assert res.continuous_value == pytest.approx(res.value, rel=1e-7)
 
 
 def test_cli_design_runs_the_codesign_and_refuses_bad_input(tmp_path):

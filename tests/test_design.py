@@ -18,10 +18,11 @@ def test_average_gradient__matches_finite_differences(mech):
     # The NLP's exact gradient (in its scaled variables a/1 cm, b/1 cm) against central
     # differences of the batched objective evaluation.
     g = average_objective(mech, "sum")
+    from neckopt.formulation import physics_values
     f = average_problem(mech, "sum").objective
     x = ca.MX.sym("x", 2)
     p = np.array([0.055, 0.045])
-    exact = np.array(ca.Function("grad", [x], [ca.gradient(f(x), x)])(p / 0.01)).ravel() / 0.01
+    exact = np.array(ca.Function("grad", [x], [ca.gradient(f(x, physics_values(mech)), x)])(p / 0.01)).ravel() / 0.01
     h = 1e-6
     fd = [(g(p + h * e) - g(p - h * e)) / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(exact, fd, rtol=1e-5)
@@ -132,3 +133,25 @@ def test_average_T_max_across_the_kink__converged_to_1e_6(mech):
     assert value[16] == pytest.approx(value[64], rel=1e-6)
     T = tensions_at(mech, "linear", *quadrature(mech, 16, 16)[:2], [0.08], [0.08])[0]
     assert (T[:, 0] > T[:, 3] + 1e-3).any()          # the kink is really there
+
+
+def test_minmax_nlps__one_compiled_set_for_every_spring_and_height(mech):
+    # The linear min-max NLPs take the spring's numbers and t0 as parameters: another spring and
+    # height build and compile nothing, and the optimum is that mechanism's (its epigraph level is
+    # the largest tension the production solve finds at the check grid, at the optimum's radii).
+    import dataclasses
+    from neckopt import cache, design as design_mod
+    from neckopt.statics import solve_grid
+    design_mod.design_minmax(mech, "max")
+    other = mech.replace(spring=dataclasses.replace(mech.spring, rate=3500.0, free_length=0.1), t0=0.0855)
+    built = design_mod._epigraph_nlp.cache_info().currsize, design_mod._worst_pose_nlp.cache_info().currsize
+    before = cache.compiles()
+    res = design_mod.design_minmax(other, "max")
+    assert cache.compiles() == before
+    assert (design_mod._epigraph_nlp.cache_info().currsize, design_mod._worst_pose_nlp.cache_info().currsize) == built
+    assert res.status == "solved"
+    cts, ctp = design_mod._check_axes(other)
+    grid = solve_grid(other.replace(base_radius=res.a, platform_radius=res.b), cts, ctp)
+    assert grid.success.all()
+    assert abs(np.nanmax(grid.tensions) - res.value) <= 1e-6 * res.value
+    assert abs(res.value - design_mod.design_minmax(mech, "max").value) > 0.1   # another mechanism's answer

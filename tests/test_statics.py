@@ -202,3 +202,58 @@ def test_unsolved_statuses__every_one_carries_its_reason(mech):
     assert len(grid.messages) == 4
     assert all(m.startswith(("no real root of (25)", "off the physical branch")) for m in grid.messages)
     assert all(m == "" for m in solve_grid(mech, [0.0, 1.0], [0.1, 0.2]).messages)
+
+
+def test_grid_symmetry__detected_only_where_the_grid_is_closed_under_it():
+    from neckopt.kernels import grid_symmetry
+    from neckopt.workspace import grid_angles
+    for ns in (4, 8, 12, 36, 360):
+        assert grid_symmetry(grid_angles(ns, 1, 0.3)[0]) == 2
+    turned = 2 * np.pi * np.arange(36) / 36 + 0.1          # closed under the quarter turn, not the mirror
+    assert grid_symmetry(turned) == 1
+    assert grid_symmetry(2 * np.pi * np.arange(10) / 10) == 0       # no quarter turn in 36 deg steps
+    bumped = grid_angles(36, 1, 0.3)[0].copy()
+    bumped[20] += 1e-9
+    assert grid_symmetry(bumped) == 0
+    assert grid_symmetry(np.array([0.0, 0.5, np.pi, 1.5 * np.pi])) == 0
+
+
+@pytest.mark.parametrize("symmetry", [1, 2])
+def test_symmetric_grid_kernel__equals_every_pose_evaluated(mech, symmetry):
+    # The quarter turn and the mirror give each pose's tensions, lengths and residual from the pose
+    # they map it to. An inconsistent payload (the in-plane solution of another mass and height)
+    # makes the residuals O(1e-3) N, so a wrong cable numbering or sign would show.
+    from neckopt import baselines, kernels
+    from neckopt import spring as spring_mod
+    ns = 36
+    ts = 2 * np.pi * np.arange(ns) / ns + (0.0 if symmetry == 2 else 0.1)
+    tp = np.radians(np.linspace(2, 20, 7))
+    sol = np.column_stack(baselines.linear_inplane(mech, tp, mech.t0))
+    pp = np.column_stack([tp, np.cos(tp), np.sin(tp), sol[:, :5]])
+    sc = np.array([mech.t0, 0.3, 0.02, 0.041, 0.033, spring_mod.compression_load(mech.spring, mech.t0)])
+    loops = kernels.pose_loops(mech)
+    direct = loops.grid(np.cos(ts), np.sin(ts), pp, sc)
+    mapped = loops.grid(np.cos(ts), np.sin(ts), pp, sc, symmetry)
+    assert direct[2].min() > 1e-4
+    for d, m in zip(direct, mapped):
+        np.testing.assert_allclose(m, d, rtol=1e-12)
+
+
+def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
+    # Rows past the physical branch (80 deg), near buckling and a heavy payload with no root of (25):
+    # the grid judges each theta_p row once, solve_poses every pose; they must agree pose by pose.
+    from neckopt.statics import solve_grid
+    from neckopt.workspace import grid_angles
+    ts = grid_angles(16, 1, 0.1)[0]
+    cases = [(mech, np.radians([5, 20, 60, 80, 85]), {}), (mech, np.radians([10, 20]), {"mass": 50.0}),
+             (_near_critical(mech, 1e-7), np.radians([10, 20]), {}), (_near_critical(mech, 1e-3), np.radians([20]), {})]
+    for m, tp, kw in cases:
+        grid = solve_grid(m.replace(theta_p_max=math.radians(89)), ts, tp, **kw)
+        TP, TS = np.meshgrid(tp, ts, indexing="ij")
+        each = solve_poses(m.replace(theta_p_max=math.radians(89)), TS.ravel(), TP.ravel(), **kw)
+        assert list(grid.status) == list(each.status)
+        assert grid.messages == each.messages or (not any(grid.messages) and not any(each.messages))
+        np.testing.assert_allclose(grid.tensions, each.tensions, rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(np.isnan(grid.s0), np.isnan(each.s0))
+    assert {"no_equilibrium", "solved"} <= set(solve_grid(mech.replace(theta_p_max=math.radians(89)), ts,
+                                                          np.radians([20, 85])).status)

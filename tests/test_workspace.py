@@ -209,3 +209,26 @@ def test_certified__elastica__says_why_not(mech):
     s = analyse(mech, (6, 3), model="elastica").summary()
     assert s["certified"] is False and "no certificate for the elastica" in s["certificate"]["reason"]
     assert s["confirmed_by_local_search"] is True and s["verdict"] == "grid + local search"
+
+
+def test_payload_nlps__one_compiled_set_for_every_spring_height_and_design(boxed, boxed_ws):
+    # The linear workspace NLPs take the spring, t0 and the radii as parameters: another
+    # mechanism builds none of them, and its payload extremes are its own (brute force). (Its
+    # `feasible_any` still builds the general model's code for the new spring: general.py.)
+    import dataclasses
+    from neckopt import workspace
+    other = boxed.replace(spring=dataclasses.replace(boxed.spring, rate=3600.0, free_length=0.1),
+                          t0=0.0857, base_radius=0.041, platform_radius=0.036)
+    built = workspace._payload_problem.cache_info().currsize, workspace._continuous_solver.cache_info().currsize
+    ws = analyse(other, GRID)
+    assert (workspace._payload_problem.cache_info().currsize,
+            workspace._continuous_solver.cache_info().currsize) == built
+    ts, tp = ws.nominal.theta_s, ws.nominal.theta_p
+    brute = np.array([solve_poses(other, ts, tp, mass=m, com_height=h).tensions
+                      for m in np.linspace(0.05, 1.5, 11) for h in np.linspace(0.0, 0.15, 11)])
+    assert np.all(ws.low <= brute.min(axis=0) + 1e-9) and np.all(ws.high >= brute.max(axis=0) - 1e-9)
+    np.testing.assert_allclose(ws.high, brute.max(axis=0), rtol=1e-3)
+    assert np.abs(ws.high - boxed_ws.high).max() > 0.1          # another mechanism's answer
+    best = ws.continuous_max
+    at = solve_poses(other, [best.theta_s], [best.theta_p], mass=best.mass, com_height=best.com_height)
+    assert at.tensions[0, best.cable - 1] == pytest.approx(best.tension, rel=1e-9)
