@@ -257,3 +257,26 @@ def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
         np.testing.assert_array_equal(np.isnan(grid.s0), np.isnan(each.s0))
     assert {"no_equilibrium", "solved"} <= set(solve_grid(mech.replace(theta_p_max=math.radians(89)), ts,
                                                           np.radians([20, 85])).status)
+
+
+def test_model_by_substitution__bit_identical_to_building_it_with_the_spring(mech):
+    # build_model substitutes the spring's numbers into one symbolic model; the closed form
+    # built with the numbers directly (what build_model did before) must give the same bits.
+    import dataclasses
+    import casadi as ca
+    from neckopt import model
+    rng = np.random.default_rng(5)
+    for rate in (mech.spring.rate, 3777.7):
+        sp = dataclasses.replace(mech.spring, rate=rate)
+        built = model._build_model(sp, mech.gravity)
+        cf = model.closed_form(sp, mech.gravity)
+        theta_s, theta_p, t0, m, h, a, b = cf.pose
+        s0, F1, M, S, delta = cf.unknowns
+        direct = {"linear_inplane": ca.Function("d", [theta_p, t0, m, h, a, b], list(cf.solution)),
+                  "tensions": ca.Function("d", [theta_s, theta_p, t0, s0, S, delta, a, b],
+                                          [cf.Tprime * cf.lengths, cf.lengths])}
+        for name, ref in direct.items():
+            f = getattr(built, name)
+            args = [rng.uniform(0.01, 0.3, (1, 200)) for _ in range(f.n_in())]
+            for x, y in zip(f.map(200)(*args), ref.map(200)(*args)):
+                np.testing.assert_array_equal(np.array(x), np.array(y))
