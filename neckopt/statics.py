@@ -272,7 +272,7 @@ def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual)
     # only the messages of poses the in-plane solve lost quote its residual
     lost = not (status_p == CODE["solved"]).all()
     tol = RESIDUAL_RTOL * float(_load_scale(mech, t0, m))
-    if not ((numbers["residual"] <= tol).all() and np.isfinite(numbers["T"]).all()):
+    if n == 0 or not ((numbers["residual"] <= tol).all() and np.isfinite(numbers["T"]).all()):
         return _finish(mech, model, method, **poses, **numbers, status=per_p(status_p), iterations=shared(0, int),
                        messages=("",) * n, inplane_residual=per_p(sol[:, 5]) if lost else None)
     rows = np.full(np_, t0), np.full(np_, m)
@@ -431,7 +431,7 @@ def _assemble(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, resi
     t0_eval = t0s[:1] if same else t0s
     dead = code > CODE["acceptable"]
     # One status for the whole batch (a grid inside the workspace): a read-only view, not n strings.
-    status = np.broadcast_to(_STATUS_NAMES[code[0]], code.shape) if len(code) and (code == code[0]).all() \
+    status = np.broadcast_to(_STATUS_NAMES[code[:1]], code.shape) if len(code) and (code == code[0]).all() \
         else _STATUS_NAMES[code]
     F2 = np.broadcast_to(np.asarray(spring.compression_load(mech.spring, t0_eval), dtype=float), t0s.shape)
     F2 = F2 if same else F2.copy()

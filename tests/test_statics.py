@@ -257,6 +257,8 @@ def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
         np.testing.assert_array_equal(np.isnan(grid.s0), np.isnan(each.s0))
     assert {"no_equilibrium", "solved"} <= set(solve_grid(mech.replace(theta_p_max=math.radians(89)), ts,
                                                           np.radians([20, 85])).status)
+    for empty in (solve_grid(mech, [], np.radians([5, 10])), solve_grid(mech, ts, [])):   # no pose: no crash
+        assert len(empty) == 0 and empty.tensions.shape == (0, 4)
 
 
 def test_model_by_substitution__bit_identical_to_building_it_with_the_spring(mech):
