@@ -36,7 +36,6 @@ import functools
 import math
 import time
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -44,6 +43,7 @@ import numpy as np
 from . import geometry, limits, model as model_mod, spring as spring_model
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
+from .result import json_float
 
 VARIABLES = ("base_radius", "platform_radius") + SPRING_VARIABLES
 #: Each variable over its scale is of order one in the NLP.
@@ -144,14 +144,16 @@ def mechanism_of(mech: Mechanism, v: dict, spring_free: bool) -> Mechanism:
 
 @functools.lru_cache(maxsize=4)
 def _pose_function(gravity: float) -> ca.Function:
-    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, disc: (23)-(25) symbolic in the spring."""
-    K, l0, beta0 = ca.SX.sym("K"), ca.SX.sym("l0"), ca.SX.sym("beta0")
-    cf = model_mod.closed_form(SimpleNamespace(rate=K, free_length=l0, beta0=beta0), gravity)
-    s0, F1, M, S, delta, disc = cf.solution
-    theta_s, theta_p, t0, m, h, a, b = cf.pose
-    T = ca.substitute(cf.Tprime * cf.lengths, ca.vertcat(*cf.unknowns),
-                      ca.vertcat(s0, F1, M, S, delta))
-    return ca.Function("codesign_pose", [ca.vertcat(*cf.pose), ca.vertcat(K, l0, beta0)],
+    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, disc: (23)-(25) symbolic in the
+    spring, from model.parametric's closed form."""
+    specs = model_mod.parametric(gravity)
+    ins, (s0, F1, M, S, delta, disc), _, _ = specs["linear_inplane"]
+    spring_syms = ins[len(model_mod.INPLANE):]
+    t_ins, (Tl, _), _, _ = specs["tensions"]
+    theta_s, s0_, S_, delta_ = t_ins[0], t_ins[3], t_ins[4], t_ins[5]
+    pose = [theta_s, *ins[:len(model_mod.INPLANE)]]           # model.POSE's order
+    T = ca.substitute(Tl, ca.vertcat(s0_, S_, delta_), ca.vertcat(s0, S, delta))
+    return ca.Function("codesign_pose", [ca.vertcat(*pose), ca.vertcat(*spring_syms)],
                        [T, s0, F1, M, disc], ["q", "spring"], ["T", "s0", "F1", "M", "disc"])
 
 
@@ -341,7 +343,7 @@ class CodesignResult:
 
     def to_dict(self) -> dict:
         return {"objective": self.objective, "measure": self.measure, "value": self.value,
-                "grid_value": self.grid_value, "continuous_value": _finite(self.continuous_value),
+                "grid_value": self.grid_value, "continuous_value": json_float(self.continuous_value),
                 "variables": self.variables, "free": list(self.free),
                 "spring": self.spring, "status": self.status, "success": self.success,
                 "message": self.message, "iterations": self.iterations, "rounds": self.rounds,
@@ -350,11 +352,6 @@ class CodesignResult:
                                  for a, b in self.active_poses],
                 "limit_margins": self.limits, "binding": list(self.active_constraints), "start": self.start,
                 "a": self.variables["base_radius"], "b": self.variables["platform_radius"]}
-
-
-def _finite(v: float) -> float | None:
-    """JSON-safe: NaN (not computed) as null."""
-    return None if v is None or not math.isfinite(v) else float(v)
 
 
 def _check(mech, sp_, values, objective, measure):

@@ -19,7 +19,8 @@ SUCCESS = ("solved", "acceptable")
 STATUSES = SUCCESS + ("no_equilibrium", "buckled", "singular", "failed")
 
 
-def _clean(x: float) -> float | None:
+def json_float(x: float) -> float | None:
+    """A number for JSON: None where it is missing or not finite (NaN: not computed)."""
     return None if x is None or not math.isfinite(x) else float(x)
 
 
@@ -70,13 +71,13 @@ class Solution:
             "theta_s": self.theta_s, "theta_p": self.theta_p, "t0": self.t0,
             "theta_s_deg": math.degrees(self.theta_s), "theta_p_deg": math.degrees(self.theta_p),
             "mass": self.mass, "com_height": self.com_height,
-            "s0": _clean(self.s0), "F1": _clean(self.F1), "F2": _clean(self.F2), "M": _clean(self.M),
-            "s_perp": _clean(self.s_perp), "twist": _clean(self.twist), "F_perp": _clean(self.F_perp),
-            "M_perp": _clean(self.M_perp), "M_z": _clean(self.M_z),
-            "tensions": [_clean(t) for t in self.tensions],
-            "lengths": [_clean(v) for v in self.lengths],
-            **({} if self.commanded is None else {"commanded": [_clean(v) for v in self.commanded]}),
-            "residual": _clean(self.residual), "spine_residual": _clean(self.spine_residual),
+            "s0": json_float(self.s0), "F1": json_float(self.F1), "F2": json_float(self.F2), "M": json_float(self.M),
+            "s_perp": json_float(self.s_perp), "twist": json_float(self.twist), "F_perp": json_float(self.F_perp),
+            "M_perp": json_float(self.M_perp), "M_z": json_float(self.M_z),
+            "tensions": [json_float(t) for t in self.tensions],
+            "lengths": [json_float(v) for v in self.lengths],
+            **({} if self.commanded is None else {"commanded": [json_float(v) for v in self.commanded]}),
+            "residual": json_float(self.residual), "spine_residual": json_float(self.spine_residual),
             "feasible": bool(self.feasible), "status": self.status, "success": self.success,
             "distribution": self.distribution,
             "iterations": int(self.iterations), "message": self.message,

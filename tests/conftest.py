@@ -9,6 +9,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PROTOTYPE = ROOT / "configs" / "gao2012.yaml"
 
 
+def run(capsys, *argv):
+    """main(argv) as the command line runs it: (exit code, stdout, stderr)."""
+    from neckopt.cli import main
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _private_cache(tmp_path_factory):
     """Compiled code goes to a cache of this test session's own, not the user's."""

@@ -5,17 +5,11 @@ import json
 
 import pytest
 
-from neckopt.cli import main
 
-from conftest import PROTOTYPE
+from conftest import PROTOTYPE, run
 
 CFG = str(PROTOTYPE)
 
-
-def run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.mark.parametrize("method", ["closed-form", "ipopt"])

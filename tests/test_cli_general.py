@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 
 from neckopt import load_config, solve_poses
-from neckopt.cli import main
 from neckopt.report import pose_columns, workspace_columns, workspace_csv
 from neckopt.workspace import Extreme, WorkspaceResult
 
-from conftest import PROTOTYPE, ROOT
+from conftest import PROTOTYPE, ROOT, run
 
 PAPER = str(PROTOTYPE)
 TRI = str(ROOT / "configs" / "tri120.yaml")
@@ -22,11 +21,6 @@ HEX = str(ROOT / "configs" / "hex60.yaml")
 POSE = ("--theta-s", "20", "--theta-p", "20")
 OUT_OF_PLANE = ("s_perp", "twist", "F_perp", "M_perp", "M_z")
 
-
-def run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture

@@ -14,15 +14,10 @@ from neckopt import api, cli
 from neckopt.cli import main
 from neckopt.design import DesignResult
 
-from conftest import PROTOTYPE, ROOT
+from conftest import PROTOTYPE, ROOT, run
 
 CFG = str(PROTOTYPE)
 
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def one_line(err):

@@ -5,19 +5,13 @@ import stat
 import pytest
 
 from neckopt import api
-from neckopt.cli import main
 from neckopt.config import InputError
 from neckopt.report import check_output_dir, check_output_file, write_atomic, write_files
 
-from conftest import PROTOTYPE
+from conftest import PROTOTYPE, run
 
 CFG = str(PROTOTYPE)
 
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture

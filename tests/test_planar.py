@@ -11,8 +11,7 @@ from scipy.optimize import least_squares
 
 import neckopt
 import reference_general as ref
-from conftest import DEG, PROTOTYPE, ROOT
-from neckopt.cli import main
+from conftest import DEG, PROTOTYPE, ROOT, run
 
 HEX = ROOT / "configs" / "hex60.yaml"
 TRI = ROOT / "configs" / "tri120.yaml"
@@ -221,11 +220,6 @@ def test_turned_four_cables__the_paper_mechanism_turned():
 
 
 # --- the command line ------------------------------------------------------------------------------
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture

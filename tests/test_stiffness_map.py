@@ -12,9 +12,8 @@ import pytest
 
 import neckopt
 from neckopt import api, forward, report
-from neckopt.cli import main
 
-from conftest import PROTOTYPE, ROOT
+from conftest import PROTOTYPE, ROOT, run
 from test_forward import rigid_config
 
 TRI = str(ROOT / "configs" / "tri120.yaml")
@@ -29,11 +28,6 @@ def tri():
 def paper():
     return api.load_config(PROTOTYPE)
 
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 # --- the inverse's commanded lengths -------------------------------------------------------------
