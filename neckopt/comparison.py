@@ -241,7 +241,7 @@ def report_text(c: SpineComparison) -> str:
         if len(lost):
             notes.append(f"`{model}` does not solve at θp = {', '.join(f'{deg[j]:g}' for j in lost)}° "
                          f"(status {', '.join(sorted(set(map(str, sol.status[lost]))))}; at {deg[lost[0]]:g}°: "
-                         f"{sol.messages[lost[0]] or sol.status[lost[0]]}).")
+                         f"{(sol.messages[lost[0]] if sol.messages else '') or sol.status[lost[0]]}).")
     el_note = "\n".join(f"- {n}" for n in notes) if notes else "Every model solves at every bend."
     if c.refined is not None:
         fine = [[f"{r[0]:g}", r[2]] + [_f(v, ".4f") for v in r[3:11]] + [_f(r[11], ".5f")] for r in _refined_rows(c)]

@@ -275,10 +275,19 @@ def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[
     mech = general.physics(mech)
     gm = build_general(mech, spine)
     data = newton_kernel(mech, spine, kind)(q)
-    for k in np.flatnonzero(~_converged(data)):
+    # A far root (off_branch) is as lost as no root: the path from the straight spine leads to the
+    # physical one (hex60's rod at 74-75 deg of bend towards a cable).
+    for k in np.flatnonzero(~_converged(data) | off_branch(Rows(gm.n, gm.nz, data), q[:, 2])):
         data[k] = _continue(mech, spine, kind, q[k])
     ok = _converged(data)
     return Rows(gm.n, gm.nz, data), ok
+
+
+def off_branch(rows: Rows, t0s: np.ndarray) -> np.ndarray:
+    """Poses on one of the balance's far roots (the platform turned by whole turns, the top swung
+    past the base): the physical one keeps the twist within 90 deg and the offset within the height."""
+    with np.errstate(invalid="ignore"):
+        return (np.abs(rows.field("twist")) > math.pi / 2) | (np.hypot(rows.field("s0"), rows.field("s_perp")) > t0s)
 
 
 # --- NLPs with the tension limits -----------------------------------------------------------------
@@ -628,11 +637,7 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
         for k in np.flatnonzero(x >= 2 * math.pi):
             status[k] = "buckled"
             messages[k] = f"the compression exceeds the critical load (x = {x[k]:.4g} >= 2 pi)"
-    # The balance has far roots (the platform turned by whole turns, the top swung past the
-    # base): the physical one keeps the twist within 90 deg and the offset within the height.
-    with np.errstate(invalid="ignore"):
-        off = (np.abs(rows.field("twist")) > math.pi / 2) | (np.hypot(rows.field("s0"), rows.field("s_perp")) > t0s)
-    for k in np.flatnonzero(off & (status == "solved")):
+    for k in np.flatnonzero(off_branch(rows, t0s) & (status == "solved")):
         status[k] = "failed"
         messages[k] = (f"off the physical branch: twist {rows.field('twist')[k]:.4g} rad, offset "
                        f"{np.hypot(rows.field('s0')[k], rows.field('s_perp')[k]):.4g} m (expected |twist| < 90 deg "

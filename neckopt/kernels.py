@@ -113,15 +113,28 @@ def _pose_kernel(gravity: float) -> ca.Function:
 
 
 _POSE_LOOPS = r"""
+#include <math.h>
+
+/* What the caller checks of a theta_p row: its largest residual, or NaN when a residual or a
+   tension of the row is not finite. */
+static double row_worst(double worst, const double* T, double r) {
+  int i, finite = isfinite(r);
+  for (i = 0; i < 4; ++i) finite = finite && isfinite(T[i]);
+  if (!finite || isnan(worst)) return NAN;
+  return r > worst ? r : worst;
+}
+
 /* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the six scalars
-   (t0, m, h, a, b, F2) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest. */
+   (t0, m, h, a, b, F2) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest, and each
+   row's worst (row_worst). */
 void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
-                  const double* sc, double* T, double* l, double* r) {
+                  const double* sc, double* T, double* l, double* r, double* worst) {
   long long j;
   #pragma omp parallel for schedule(static) if (ns * np >= PARALLEL_MIN)
   for (j = 0; j < np; ++j) {
     KERNEL_MEMORY
     long long k, i;
+    double w_j = 0;
     for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
     for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
     for (k = 0; k < ns; ++k) {
@@ -129,7 +142,9 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
       arg[0] = cs + k; arg[1] = ss + k;
       res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
       KERNEL(arg, res, iw, w, 0);
+      w_j = row_worst(w_j, T + 4 * n, r[n]);
     }
+    worst[j] = w_j;
   }
 }
 
@@ -140,14 +155,16 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
    max abs is the same. With `mirror` (theta_s[0] = 0 and theta_s[nq - k] = pi/2 - theta_s[k]) the
    layout's mirror image in the 45 deg plane, which reverses the cables' order, gives the second
    half of the first quarter too (the residual's components change sign, not size).
-   `cs`, `ss` hold the first nq angles; T, l, r are (np, 4 nq, ...). */
+   `cs`, `ss` hold the first nq angles; T, l, r are (np, 4 nq, ...); a row's worst is that of the
+   poses evaluated, which the others copy. */
 void neckopt_grid_quarter(long long nq, long long np, const double* cs, const double* ss, const double* pp,
-                          const double* sc, double* T, double* l, double* r, long long mirror) {
+                          const double* sc, double* T, double* l, double* r, double* worst, long long mirror) {
   long long j;
   #pragma omp parallel for schedule(static) if (4 * nq * np >= PARALLEL_MIN)
   for (j = 0; j < np; ++j) {
     KERNEL_MEMORY
     long long k, i, t;
+    double w_j = 0;
     for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
     for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
     for (k = 0; k < nq; ++k) {
@@ -163,6 +180,7 @@ void neckopt_grid_quarter(long long nq, long long np, const double* cs, const do
         arg[0] = cs + k; arg[1] = ss + k;
         res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
         KERNEL(arg, res, iw, w, 0);
+        w_j = row_worst(w_j, T + 4 * n, r[n]);
       }
       for (t = 1; t < 4; ++t) {
         long long m = n + t * nq;
@@ -173,6 +191,7 @@ void neckopt_grid_quarter(long long nq, long long np, const double* cs, const do
         r[m] = r[n];
       }
     }
+    worst[j] = w_j;
   }
 }
 
@@ -197,21 +216,24 @@ class PoseLoops:
 
     def __init__(self, kernel: ca.Function):
         self.lib = _compiled("pose", kernel, _POSE_LOOPS, 4096, {
-            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 7,
-            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 7 + [ctypes.c_longlong],
+            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 8,
+            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 8 + [ctypes.c_longlong],
             "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4})
 
     def grid(self, cs, ss, pp, sc, symmetry: int = 0):
         """symmetry (see grid_symmetry): 1, the 4 nq angles of cs, ss are closed under the quarter
-        turn (only their first nq are evaluated); 2, also under the mirror of the first quarter."""
+        turn (only their first nq are evaluated); 2, also under the mirror of the first quarter.
+
+        Returns T, l (NP, NS, 4), r (NP, NS) and each theta_p row's worst: its largest r, NaN
+        where a residual or a tension of the row is not finite."""
         ns, np_ = len(cs), len(pp)
-        T, l, r = np.empty((np_, ns, 4)), np.empty((np_, ns, 4)), np.empty((np_, ns))
+        T, l, r, worst = np.empty((np_, ns, 4)), np.empty((np_, ns, 4)), np.empty((np_, ns)), np.empty(np_)
         args = [np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)]
         if symmetry:
-            self.lib.neckopt_grid_quarter(ns // 4, np_, *args, T, l, r, int(symmetry == 2))
+            self.lib.neckopt_grid_quarter(ns // 4, np_, *args, T, l, r, worst, int(symmetry == 2))
         else:
-            self.lib.neckopt_grid(ns, np_, *args, T, l, r)
-        return T, l, r
+            self.lib.neckopt_grid(ns, np_, *args, T, l, r, worst)
+        return T, l, r, worst
 
     def poses(self, columns):
         # One input per row: each row is one contiguous copy (column_stack's strided writes cost
@@ -236,7 +258,10 @@ class VMLoops:
         cols = [np.tile(cs, np_), np.tile(ss, np_)] + [np.repeat(pp[:, i], ns) for i in range(8)] + \
             [np.full(ns * np_, v) for v in sc]
         T, l, r = self.poses(cols)
-        return T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
+        T, l, r = T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
+        finite = np.isfinite(r).all(axis=1) & np.isfinite(T).all(axis=(1, 2))
+        worst = np.where(finite, r.max(axis=1, initial=0.0), np.nan)
+        return T, l, r, worst
 
     def poses(self, columns):
         n = len(columns[0])
@@ -381,7 +406,8 @@ def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
 
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,
          t0: float, m: float, h: float, a: float | None = None, b: float | None = None):
-    """T, l (NP, NS, 4) and residual (NP, NS) from in-plane solutions sol (NP x >= 5)."""
+    """T, l (NP, NS, 4), residual (NP, NS) and each row's worst (PoseLoops.grid) from in-plane
+    solutions sol (NP x >= 5)."""
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
     pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])

@@ -249,12 +249,12 @@ def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, mo
     check_payload(mech, np.array([m]), np.array([h]))
     keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
     sol, status_p = _inplane_keys(mech, model, keys)
-    T, l, residual = kernels.grid(mech, ts1, tp1, sol, t0, m, h)
-    return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual)
+    return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, *kernels.grid(mech, ts1, tp1, sol, t0, m, h))
 
 
-def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual) -> Solutions:
-    """_finish for the tensor grid: T, l, residual (NP, NS, ...) per pose, the rest per theta_p.
+def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual, worst) -> Solutions:
+    """_finish for the tensor grid: T, l, residual (NP, NS, ...) per pose, the rest per theta_p
+    (worst: each row's largest residual, NaN where a number of the row is not finite).
 
     Where every pose balances within the base tolerance (the usual case) the verdicts are those of
     the theta_p rows (buckling, branch and in-plane status do not depend on theta_s), taken once
@@ -266,19 +266,20 @@ def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual)
     per_p = (lambda v: np.repeat(v, ns))      # noqa: E731  (the in-plane numbers belong to theta_p)
     shared = (lambda v, dtype=float: np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))  # noqa: E731
     method = BATCH_METHOD[model]
-    poses = dict(ts=np.tile(ts1, np_), tp=per_p(tp1), t0s=shared(t0), ms=shared(m), hs=shared(h))
-    numbers = dict(s0=per_p(sol[:, 0]), F1=per_p(sol[:, 1]), M=per_p(sol[:, 2]), T=T.reshape(n, 4),
-                   l=l.reshape(n, 4), spine_residual=per_p(sol[:, 6]), residual=residual.ravel())
+    # theta_p and the in-plane numbers per pose in one block (one allocation, not five)
+    rows = np.repeat(np.stack([tp1, sol[:, 0], sol[:, 1], sol[:, 2], sol[:, 6]]), ns, axis=1)
+    poses = dict(ts=np.tile(ts1, np_), tp=rows[0], t0s=shared(t0), ms=shared(m), hs=shared(h))
+    numbers = dict(s0=rows[1], F1=rows[2], M=rows[3], T=T.reshape(n, 4),
+                   l=l.reshape(n, 4), spine_residual=rows[4], residual=residual.ravel())
     # only the messages of poses the in-plane solve lost quote its residual
     lost = not (status_p == CODE["solved"]).all()
     tol = RESIDUAL_RTOL * float(_load_scale(mech, t0, m))
-    if n == 0 or not ((numbers["residual"] <= tol).all() and np.isfinite(numbers["T"]).all()):
+    if n == 0 or not (worst <= tol).all():
         return _finish(mech, model, method, **poses, **numbers, status=per_p(status_p), iterations=shared(0, int),
-                       messages=("",) * n, inplane_residual=per_p(sol[:, 5]) if lost else None)
-    rows = np.full(np_, t0), np.full(np_, m)
-    code_p, messages_p = _verdicts(mech, model, tp1, *rows, sol[:, 0], T[:, 0], residual.max(axis=1), status_p,
-                                   sol[:, 6], (), sol[:, 5] if lost else None)
-    messages = ("",) * n if not any(messages_p) else tuple(np.repeat(np.array(messages_p, dtype=object), ns))
+                       messages=(), inplane_residual=per_p(sol[:, 5]) if lost else None)
+    code_p, messages_p = _verdicts(mech, model, tp1, np.full(np_, t0), np.full(np_, m), sol[:, 0], T[:, 0],
+                                   worst, status_p, sol[:, 6], (), sol[:, 5] if lost else None)
+    messages = () if not any(messages_p) else tuple(np.repeat(np.array(messages_p, dtype=object), ns))
     return _assemble(mech, model, method, **poses, **numbers, code=per_p(code_p), iterations=shared(0, int),
                      messages=messages)
 

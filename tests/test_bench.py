@@ -87,6 +87,14 @@ def test_compiled_and_vm_kernels__agree(mech):
     np.testing.assert_allclose(vm[1], compiled[1], rtol=1e-13)      # lengths
     # The residuals are round-off (~1e-12 N) either way; FMA contraction changes their last bits.
     assert vm[2].max() <= 1e-11 and compiled[2].max() <= 1e-11
+    for worst, r in ((vm[3], vm[2]), (compiled[3], compiled[2])):       # each row's largest residual
+        np.testing.assert_array_equal(worst, r.max(axis=1))
+    # A row with a number that is not finite has no worst residual: NaN, which no tolerance passes.
+    pp_bad = pp.copy()
+    pp_bad[2, 3] = np.nan                                                  # s0 of the third row
+    for loops in (kernels.VMLoops(kernels._pose_kernel(mech.gravity)), kernels.pose_loops(mech)):
+        worst = loops.grid(np.cos(ts), np.sin(ts), pp_bad, sc)[3]
+        assert np.isnan(worst[2]) and np.isfinite(np.delete(worst, 2)).all()
     # Per-pose inputs (design's path): the same poses as rows, the radii varying per pose.
     TS, TP = np.meshgrid(ts, tp)
     k = np.repeat(np.arange(len(tp)), len(ts))

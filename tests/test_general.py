@@ -1,6 +1,7 @@
 """The general model of SPEC 5 (neckopt.solve with any layout, the linear 3D spine and the rod)
 against the independent scipy references of tests/reference_general.py, and the model's own
 identities: the straight spine, min-norm's KKT conditions, the layouts' symmetries."""
+import dataclasses
 import math
 
 import numpy as np
@@ -119,6 +120,30 @@ def test_hex60_min_norm__matches_reference__linear():
         sol = neckopt.solve(mech, ts * DEG, tp * DEG)          # min-norm: hex60's default
         assert sol.distribution == "min-norm"
         assert_matches(sol, ref.solve_linear_minnorm(layout, spring, pose(ts, tp), payload), 1e-6, (ts, tp))
+
+
+def test_hex60_rod__large_bends_towards_a_cable__stay_on_the_physical_branch():
+    # Bent towards a cable (theta_s = 90, 30 deg) at 74-75 deg, Newton from the default start finds
+    # a far root (offset > t0) of hex60's rod; the continuation from the straight spine must give
+    # the branch of the smaller bends. Checked against the reference's own min-norm rod from
+    # neckopt's 72 deg (its default start, the linear min-norm, loses the branch there too). No
+    # distribution keeps these tensions in [0, inf): the limit is lowered so that the min-norm is
+    # the plain least sum T^2 on both sides (the rod's limited NLP takes ~2 s a pose in the VM).
+    mech = neckopt.load_config(HEX)
+    mech = mech.replace(limits=dataclasses.replace(mech.limits, tension_min=-1e3))
+    layout, spring, payload, _ = ref.load_mechanism(HEX)
+    ts = np.array([90, 90, 90, 90, 30])
+    tp = np.array([60, 72, 74, 75, 75])
+    sols = neckopt.solve_poses(mech, ts * DEG, tp * DEG, model="rod")
+    assert (sols.status == "solved").all() and (sols.residual <= 1e-9).all(), sols.messages
+    assert (np.diff(sols.s0[:4]) > 0).all() and (sols.s0 < mech.t0).all()
+    np.testing.assert_allclose(sols[4].tensions, np.roll(sols[3].tensions, -1), rtol=1e-9)  # 60 deg turn
+    at72 = sols[1]
+    guess = [at72.F1, at72.F_perp, at72.F2, at72.M, at72.M_perp, at72.M_z, at72.s0, at72.s_perp, at72.twist,
+             *at72.tensions]
+    expected = ref.solve_rod_minnorm(layout, spring, pose(90, 75), payload, tension_min=-np.inf, guess=guess)
+    assert expected["success"]
+    assert_matches(sols[3], expected, 1e-5, 75)
 
 
 def test_paper_layout_planar_rod__matches_reference__5_to_75_deg(paper):
