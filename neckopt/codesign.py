@@ -24,7 +24,7 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
 the NLP. The cable-cable distance is checked there, not constrained: on the paper's layout the
-cables stay > 5 cm apart. The min-max is the check grid's maximum (design.py adds a continuous
+cables stay > 5 cm apart, and a design they fail is reported failed. The min-max is the check grid's maximum (design.py adds a continuous
 local search between its poses for the radii alone; here the continuous maximum is higher by a
 few 1e-6 relative). Ties -- the tensions see the spring only through F2 and beta, so a family of
 springs is equally good -- are broken by the least wire volume (TIE_BREAK).
@@ -419,6 +419,18 @@ def _spine_worst(sols, active):
     return new, failing
 
 
+def _cable_distance_verdict(mech, sols, status, message):
+    """The cable-cable distance is checked on the grid, not constrained (module docstring): a
+    design whose cables come closer than limits.cable_diameter is reported as failed, not returned."""
+    bad = sols.margins.fails["cable_distance"]
+    if not bad.any():
+        return status, message
+    least = float(np.nanmin(sols.margins.cable_distance)) + mech.limits.cable_diameter
+    return "failed", (f"the cables come {least * 1e3:.4g} mm apart at {int(bad.sum())} of {bad.size} check poses, "
+                      f"less than limits.cable_diameter = {mech.limits.cable_diameter * 1e3:g} mm: the co-design "
+                      "checks the cable-cable distance but does not constrain it")
+
+
 def _binding(mech, sp_, values, sols, tol=1e-6):
     """Which limits and bounds are at their bound at the optimum (relative tol)."""
     out = []
@@ -535,6 +547,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         spine_active.extend(new_spine if failing else [])
     else:
         status, message = "failed", f"the exchange method did not settle in {max_rounds} rounds"
+    if status in ("solved", "acceptable"):
+        status, message = _cable_distance_verdict(mech, sols, status, message)
     from .design import limits_at
     at = mechanism_of(mech, values, sp_.spring_free)
     K, l0, h0, beta0, C0 = spring_constants(at.spring, values, False)

@@ -167,6 +167,22 @@ def test_each_limit_sets_an_optimum(mech, optimum, name):
     assert res.continuous_value == pytest.approx(res.value, rel=1e-7)
 
 
+def test_cable_distance_is_checked__a_design_it_fails_is_not_returned_as_solved(mech):
+    """The cable-cable distance is not a constraint of the NLP: with cables thicker than any
+    design within the radii's bounds keeps neighbouring cables apart (< 12 cm) the result must
+    say so."""
+    one = mech.replace(spring_bounds=(("wire_diameter", 0.0030, 0.0045),))
+    fat = one.replace(limits=dataclasses.replace(one.limits, cable_diameter=0.2))
+    res = codesign.codesign(fat, "minmax", "max")
+    assert not res.success and res.status == "failed"
+    assert "cable_diameter = 200 mm" in res.message and "does not constrain it" in res.message
+    # the distance it quotes is the check grid's least, by limits.margins at the design
+    at = codesign.mechanism_of(one, res.variables, True)
+    ts, tp = _check_grid(one)
+    least = float(np.nanmin(statics.solve_poses(at, ts, tp).margins.cable_distance))
+    assert f"{least * 1e3:.4g} mm apart" in res.message
+
+
 def test_cli_design_runs_the_codesign_and_refuses_bad_input(tmp_path):
     out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(CONFIG), "--objective", "minmax",
                           "--measure", "max", "--json"], capture_output=True, text=True, timeout=600)
