@@ -14,7 +14,8 @@ balance (1')-(2') and the spine's conditions:
 * ``planar``: F_perp = M_perp = M_z = 0. On the paper's layout that is SPEC 2 (statics.py: the
   closed form, (12)-(13)) for the linear and elastica spines; for the rod the same in-plane
   reduction, T_i / l_i = S + (delta/2) c_i, with F2 among the unknowns (solved here). On the
-  other layouts where it exists (equally spaced, N >= 4, linear and rod): the PlanarSystem --
+  other layouts where it exists (equally spaced, N >= 4; linear, rod and elastica, whose
+  collocated (18) takes the place of the end conditions): the PlanarSystem --
   the in-plane equations and two rows on the odd harmonics of T_i / l_i, which replace the three
   out-of-plane components (of rank two) -- square for four cables (the paper's (13) turned with
   the layout), the least sum T_i^2 by Newton on its KKT system for five or more.
@@ -66,9 +67,10 @@ def check_distribution(mech: Mechanism, distribution: str | None, spine: str) ->
     """The distribution to use, or InputError saying why the asked one cannot be."""
     if spine == "elastica" and distribution in (None, "planar") and not mech.is_paper_layout:
         ok, why = general.planar_exists(mech)
-        raise InputError(f"model 'elastica' on {mech.name}: the paper's planar graph form is solved on the "
-                         f"paper's four-cable layout only{f' ({why})' if why else ''}; use model 'rod' or "
-                         "'linear'" + (" (distribution 'planar' exists here)" if ok else ""))
+        if not ok:
+            raise InputError(f"model 'elastica' on {mech.name}: the paper's planar graph form needs a layout "
+                             f"where the planar distribution exists ({why}); use model 'rod' or 'linear'")
+        distribution = "planar"
     distribution = default_distribution(mech) if distribution is None else distribution
     if distribution not in DISTRIBUTIONS:
         raise InputError(f"distribution {distribution!r}: expected one of {', '.join(DISTRIBUTIONS)}")
@@ -150,7 +152,8 @@ def _rod_start(mech: Mechanism, lin, zeta_lin, q):
 
 
 def _start(mech: Mechanism, spine: str, kind: str, q):
-    """w0 of the Newton system: the straight-spine guess (linear), or the linear solution (rod)."""
+    """w0 of the Newton system: the straight-spine guess (linear), or the linear solution (rod,
+    elastica)."""
     F, gm = _newton_system(mech, "linear", kind)
     kkt = kind.endswith("kkt")
     w0 = gm.start(q)
@@ -160,6 +163,9 @@ def _start(mech: Mechanism, spine: str, kind: str, q):
         return w0
     rf = ca.rootfinder("newton_linear_start", "fast_newton", F, {"abstol": NEWTON_TOL, "max_iter": 30, "error_on_fail": False})
     zeta_lin = rf(w0, q)[:gm.nz]
+    if spine == "elastica":
+        zeta_el = _elastica_start(mech, zeta_lin, q)
+        return ca.vertcat(zeta_el, multipliers(_model(mech, spine, kind), zeta_el, q)) if kkt else zeta_el
     if _is_planar(kind):
         zeta_rod = planar_system(mech, "rod").reduce(_rod_start(mech, build_general(mech, "linear"),
                                                                 gm.expand(zeta_lin, q), q), q)
@@ -178,7 +184,10 @@ def _outputs(gm, zeta, q):
 
 
 def _kind_outputs(mech: Mechanism, spine: str, kind: str, zeta, q):
-    """_outputs of the general model at the solution zeta of a kind's system (a planar one expanded)."""
+    """_outputs of the general model at the solution zeta of a kind's system (a planar one expanded;
+    the elastica's, which has no general model, its own)."""
+    if spine == "elastica":
+        return _outputs(planar_system(mech, spine), zeta, q)
     if _is_planar(kind):
         zeta = planar_system(mech, spine).expand(zeta, q)
     return _outputs(build_general(mech, spine), zeta, q)
@@ -192,7 +201,7 @@ def newton_kernel(mech: Mechanism, spine: str, kind: str):
     rf = ca.rootfinder(f"rf_{spine}_{kind}", "fast_newton", F, {"abstol": NEWTON_TOL, "max_iter": 40, "error_on_fail": False})
     w = rf(_start(mech, spine, kind, q), q)
     one = ca.Function(f"general_{spine}_{kind}", [q], [_kind_outputs(mech, spine, kind, w[:gm.nz], q)])
-    return _row_kernel(f"general_{spine}_{kind}", one, large=spine == "rod")
+    return _row_kernel(f"general_{spine}_{kind}", one, large=spine != "linear")
 
 
 def _row_kernel(name: str, f: ca.Function, large: bool = False):
@@ -273,7 +282,7 @@ def _converged(data: np.ndarray) -> np.ndarray:
 def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[Rows, np.ndarray]:
     """Solve K poses q (K x 7) by Newton; (rows, converged mask)."""
     mech = general.physics(mech)
-    gm = build_general(mech, spine)
+    gm = _row_model(mech, spine, kind)
     data = newton_kernel(mech, spine, kind)(q)
     # A far root (off_branch) is as lost as no root: the path from the straight spine leads to the
     # physical one (hex60's rod at 74-75 deg of bend towards a cable).
@@ -281,6 +290,11 @@ def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[
         data[k] = _continue(mech, spine, kind, q[k])
     ok = _converged(data)
     return Rows(gm.n, gm.nz, data), ok
+
+
+def _row_model(mech: Mechanism, spine: str, kind: str):
+    """The model whose zeta leads a row of _outputs: the general one, the elastica's planar system."""
+    return planar_system(mech, spine) if spine == "elastica" else build_general(mech, spine)
 
 
 def off_branch(rows: Rows, t0s: np.ndarray) -> np.ndarray:
@@ -486,7 +500,8 @@ class PlanarSystem:
     residual (zeta, q) -> the three in-plane balance components (and the rod's three in-plane tip
     conditions) and the two odd rows: 5 (8) equations in N + 1 (N + 4) unknowns, square for
     N = 4, the least sum T^2 (distribution.py's KKT) for N >= 5. expand / reduce map zeta to the
-    general model's zeta and back.
+    general model's zeta and back. The elastica, which has no general model, has its own
+    `report` (see _planar_elastica) and neither expand nor reduce.
     """
     spine: str
     n: int
@@ -494,13 +509,15 @@ class PlanarSystem:
     ng: int
     t_slice: slice
     residual: ca.Function
-    start: ca.Function
-    expand: ca.Function
-    reduce: ca.Function
+    start: ca.Function | None
+    expand: ca.Function | None
+    reduce: ca.Function | None
+    report: ca.Function | None = None
+    scale: np.ndarray | None = None
 
     @property
     def sym(self):
-        return ca.SX.sym if self.spine == "linear" else ca.MX.sym
+        return ca.MX.sym if self.spine == "rod" else ca.SX.sym
 
 
 #: The general model's entries the planar system keeps (scaled alike): s0 (and F1, F2, M).
@@ -514,6 +531,8 @@ def planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
 
 @functools.lru_cache(maxsize=16)
 def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
+    if spine == "elastica":
+        return _planar_elastica(mech)
     gm = build_general(mech, spine)
     N, lead = gm.n, _PLANAR_LEAD[spine]
     scale = ca.DM(np.r_[gm.scale[lead], gm.scale[gm.t_slice]])
@@ -536,12 +555,7 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
         rows += [cs * g[6] + ss * g[7], g[8], -ss * g[9] + cs * g[10]]
     R = general.platform_rotation(q[0], q[1], 0)
     _, lengths, _ = general.cables(gm.layout, R, ca.vertcat(s0 * cs, s0 * ss, q[2]), q[5], q[6])
-    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
-    Tp = T.T / lengths * (L0 / F0)
-    alpha = ca.DM(np.array(mech.cable_angles)).T
-    second = ca.cos(2 * (alpha - mech.cable_angles[0])) if N == 4 else ca.sin(2 * (alpha - q[0]))
-    rows += [ca.dot(Tp, ca.sin(alpha - q[0])), ca.dot(Tp, second)]
-    g_p = ca.vertcat(*rows)
+    g_p = ca.vertcat(*rows, _odd_rows(mech, T.T, lengths, q[0]))
     residual = ca.Function(f"planar_{spine}_residual", [zeta, q], [g_p], ["zeta", "q"], ["g"])
     expand = ca.Function(f"planar_{spine}_expand", [zeta, q], [full], ["zeta", "q"], ["zeta_general"])
     zg = Sym.sym("zeta_general", gm.nz)
@@ -552,6 +566,63 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
     reduce = ca.Function(f"planar_{spine}_reduce", [zg, q], [ca.vertcat(*red, w[gm.t_slice]) / scale])
     start = ca.Function(f"planar_{spine}_start", [q], [reduce(gm.start(q), q)])
     return PlanarSystem(spine, N, nz, int(g_p.numel()), slice(len(lead), nz), residual, start, expand, reduce)
+
+
+def _odd_rows(mech: Mechanism, T, lengths, theta_s):
+    """The planar system's two rows on the odd harmonics of T_i / l_i (PlanarSystem), scaled."""
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    Tp = T / lengths * (L0 / F0)
+    alpha = ca.DM(np.array(mech.cable_angles)).T
+    second = ca.cos(2 * (alpha - mech.cable_angles[0])) if len(mech.cable_angles) == 4 else ca.sin(2 * (alpha - theta_s))
+    return ca.vertcat(ca.dot(Tp, ca.sin(alpha - theta_s)), ca.dot(Tp, second))
+
+
+def _planar_elastica(mech: Mechanism) -> PlanarSystem:
+    """The planar system with the paper's graph-form elastica (18) as the spine, collocated as on
+    the paper's layout (model.build_elastica, mech.elastica_nodes = n): zeta = (s0, F1, M,
+    s[n+1], T) scaled; the in-plane balance (1')-(2') with F_tip = F1 e_s - F2 e_z, M_tip = M
+    omega and F2 = K (l0 - t0), the n + 3 collocation and end rows, the two odd rows: n + 8
+    equations in n + 4 + N unknowns. Its report's spine residual is |(18)| between the nodes."""
+    layout = general.layout_of(mech)
+    N, n = layout.n, mech.elastica_nodes
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    scale = np.r_[0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, np.full(n + 1, 0.1 * L0), np.full(N, F0 / N)]
+    nz = len(scale)
+    zeta, q = ca.SX.sym("zeta", nz), ca.SX.sym("q", len(general.Q_NAMES))
+    theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
+    z = zeta * ca.DM(scale)
+    s0, F1, M, s, T = z[0], z[1], z[2], z[3:n + 4], z[n + 4:]
+    F2, beta = spring.compression_load(mech.spring, t0), spring.rigidity(mech.spring, t0)
+    cs, ss = ca.cos(theta_s), ca.sin(theta_s)
+    F_tip, M_tip = ca.vertcat(F1 * cs, F1 * ss, -F2), ca.vertcat(-M * ss, M * cs, 0)
+    R = general.platform_rotation(theta_s, theta_p, 0)
+    r6, lengths = general.balance(layout, R, ca.vertcat(s0 * cs, s0 * ss, t0), T.T, m, h, mech.gravity, a, b,
+                                  F_tip, M_tip)
+    inplane = ca.vertcat((cs * r6[0] + ss * r6[1]) / F0, r6[2] / F0, (-ss * r6[3] + cs * r6[4]) / (F0 * L0))
+    spine_rows = spring.elastica_residual(s, M, F1, s0, F2, beta, t0, theta_p, n) / (F0 * L0)
+    g = ca.vertcat(inplane, spine_rows, _odd_rows(mech, T.T, lengths, theta_s))
+    residual = ca.Function("planar_elastica_residual", [zeta, q], [g], ["zeta", "q"], ["g"])
+    zero = ca.SX(0)
+    report = ca.Function("planar_elastica_report", [zeta, q],
+                         [s0, zero, zero, F1, zero, F2, M, zero, zero, T.T, lengths, ca.mmax(ca.fabs(r6)),
+                          spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
+                         ["zeta", "q"], list(REPORT))
+    return PlanarSystem("elastica", N, nz, int(g.numel()), slice(n + 4, nz), residual, None, None, None, report,
+                        scale)
+
+
+def _elastica_start(mech: Mechanism, zeta_lin, q):
+    """The planar elastica's zeta from the planar linear solution zeta_lin: its s0, loads and
+    tensions, and its profile (20) at the collocation nodes."""
+    el, gl = planar_system(mech, "elastica"), build_general(mech, "linear")
+    z = zeta_lin * ca.DM(np.r_[gl.scale[0], gl.scale[gl.t_slice]])
+    F_tip, M_tip = gl.loads(planar_system(mech, "linear").expand(zeta_lin, q), q)
+    cs, ss, t0 = ca.cos(q[0]), ca.sin(q[0]), q[2]
+    s0, F1, M = z[0], F_tip[0] * cs + F_tip[1] * ss, -M_tip[0] * ss + M_tip[1] * cs
+    nodes = ca.DM(spring.chebyshev_nodes(mech.elastica_nodes)) * t0
+    profile = spring.linear_profile(nodes, M, F1, s0, spring.compression_load(mech.spring, t0),
+                                    spring.rigidity(mech.spring, t0), t0)
+    return ca.vertcat(s0, F1, M, profile, z[1:]) / ca.DM(el.scale)
 
 
 # --- the general solve ------------------------------------------------------------------------------
@@ -575,12 +646,11 @@ def _outside(mech: Mechanism, T: np.ndarray, tol: float = 1e-9) -> np.ndarray:
 
 def solve_rows(mech: Mechanism, spine: str, distribution: str, q: np.ndarray):
     """Rows (see Rows), converged mask and a message per pose, for poses q (K x 7)."""
-    gm = build_general(mech, spine)
     messages = [""] * len(q)
     if distribution == "planar" and mech.is_paper_layout:
         rows, ok = planar_rod_rows(mech, q)
         return rows, ok, messages
-    kind = _kind(gm.n, distribution)
+    kind = _kind(mech.n_cables, distribution)
     rows, ok = newton_rows(mech, spine, kind, q)
     if kind != "kkt":
         return rows, ok, messages
@@ -616,7 +686,7 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
     compression; `failed`, with the reason, otherwise. Unsolved poses carry NaN.
     """
     from .result import Solutions
-    from .statics import RESIDUAL_RTOL, STATUS_DTYPE
+    from .statics import RESIDUAL_RTOL, SPINE_RTOL, STATUS_DTYPE
     n = len(ts)
     a, b = mech.base_radius, mech.platform_radius
     q = np.column_stack([ts, tp, t0s, ms, hs, np.full(n, a), np.full(n, b)])
@@ -632,7 +702,16 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
         if not messages[k]:
             messages[k] = (f"Newton did not converge, also continued in theta_p from the straight spine "
                            f"(scaled equations {rows.equations[k]:.3g}, balance residual {residual[k]:.3g})")
-    if spine == "linear":
+    if spine == "elastica":
+        # As on the paper's layout (statics._verdicts): a collocation that does not resolve (18)
+        # between its nodes is not a solution of (18).
+        F2t0 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float) * t0s
+        spine_r = rows.field("spine_r")
+        for k in np.flatnonzero(~(spine_r <= SPINE_RTOL * F2t0) & (status == "solved")):
+            status[k] = "failed"
+            messages[k] = (f"collocation unresolved: |(18)| between the nodes = {spine_r[k]:.3g} N m > "
+                           f"{SPINE_RTOL * F2t0[k]:.3g} N m (raise elastica.nodes, now {mech.elastica_nodes})")
+    if spine in ("linear", "elastica"):
         x = np.asarray(spring.buckling_parameter(mech.spring, t0s), dtype=float)
         for k in np.flatnonzero(x >= 2 * math.pi):
             status[k] = "buckled"

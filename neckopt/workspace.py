@@ -360,8 +360,7 @@ def analyse(mech: Mechanism, grid: tuple[int, int] = (72, 30), *, theta_p_max: f
         symmetries = layout_symmetries(mech)
         return dataclasses.replace(ws, symmetry={"group": [g.to_dict() for g in symmetries],
                                                  "order": len(symmetries), "grid_reduction": None},
-                                   feasible_any_reason="the elastica is planar: no other distribution "
-                                                       "to compare (use the linear spine or the rod)")
+                                   feasible_any_reason=ELASTICA_ANY)
     ts_1d, tp_1d = grid_angles(grid[0], grid[1], theta_p_max)
     t_any = time.perf_counter()
     cands = _box_candidates(mech)
@@ -476,7 +475,9 @@ def _analyse_general(mech, grid, theta_p_max, t0, model, distribution, progress)
         j = np.argmax(np.where(np.isnan(V), -1.0, np.abs(V)), axis=0)
         parasitic[name] = (V[j, np.arange(K)], cands[j])
     stage()
-    if N > 3 and chosen != "min-norm":
+    if model == "elastica":
+        feasible_any, how = None, ELASTICA_ANY
+    elif N > 3 and chosen != "min-norm":
         feasible_any = plan.feasible_any(mech, t0, model, reduced).reshape(C, K).all(axis=0)
         how = ("the chosen distribution where it keeps the limits, elsewhere min-norm with the tension limits, "
                "at each point of the payload box grid")
@@ -495,6 +496,10 @@ def _analyse_general(mech, grid, theta_p_max, t0, model, distribution, progress)
                            grid_min, grid_max, stats, cert, distribution=chosen, feasible_any=feasible_any,
                            feasible_any_reason=how, parasitic=parasitic, symmetry=plan.record, searched=False,
                            limit_margins=limits.worst([cand.margins], K))
+
+
+#: Why a workspace under the elastica decides no feasible_any (the spine is planar only).
+ELASTICA_ANY = "the elastica is planar: no other distribution to compare (use the linear spine or the rod)"
 
 
 def _no_certificate(mech, theta_p_max) -> dict:

@@ -347,16 +347,21 @@ def _paper13(T, ln):
     return Tp[0] + Tp[2] - Tp[1] - Tp[3]
 
 
-def _planar_linear_residual(x, layout, spring, pose, payload):
-    """Balance (6) with F⊥ = M⊥ = M_z = 0, s⊥ = ψ = 0, and the two in-plane end conditions."""
+def _planar_residual(x, layout, spring, pose, payload, end_conditions):
+    """Balance (6) with F⊥ = M⊥ = M_z = 0, s⊥ = ψ = 0, and the spine's two in-plane end
+    conditions end_conditions(s0, F1, M, tan θp, t0, F2, β)."""
     s0, F1, M = x[:3]
     T = x[3:]
     t0 = pose["t0"]
     beta, _, F2 = linear_constants(spring, t0)
     Ftip, Mtip = tip_wrench(pose["theta_s"], F1, 0.0, F2, M, 0.0, 0.0)
     bal = balance_residual(layout, payload, pose, s0, 0.0, 0.0, T, Ftip, Mtip)
-    spine = linear_end_conditions(s0, F1, M, math.tan(pose["theta_p"]), t0, F2, beta)
-    return np.concatenate([bal, spine])
+    return np.concatenate([bal, end_conditions(s0, F1, M, math.tan(pose["theta_p"]), t0, F2, beta)])
+
+
+def _planar_linear_residual(x, layout, spring, pose, payload):
+    """_planar_residual with the linear model's end conditions."""
+    return _planar_residual(x, layout, spring, pose, payload, linear_end_conditions)
 
 
 def _independent_rows(J, tol=1e-9):
@@ -421,6 +426,33 @@ def solve_linear_planar(layout, spring, pose, payload, tie_break="auto"):
                  "spine_residual": float(np.max(np.abs(r[6:])))})
     out.update(info)
     return out
+
+
+# --------------------------------------------------------------------------- elastica spine
+
+def elastica_shoot(s0, F1, M, t0, F2, beta):
+    """The paper's graph-form elastica (18), beta s'' / (1 + s'^2)^(3/2) = M + F2 (s0 - s) +
+    F1 (t0 - t), integrated from the base (s = s' = 0) to t0 by DOP853: s(t0), s'(t0).
+    Real or complex arguments (complex steps give exact derivatives of the discrete solution)."""
+    def rhs(t, y):
+        s, ds = y
+        return [ds, (M + F2 * (s0 - s) + F1 * (t0 - t)) * (1 + ds * ds) ** 1.5 / beta]
+    dtype = np.result_type(s0, F1, M, float)
+    sol = solve_ivp(rhs, (0.0, t0), np.zeros(2, dtype=dtype), method="DOP853", rtol=1e-13, atol=1e-15)
+    if not sol.success:
+        raise RuntimeError(f"elastica integration failed: {sol.message}")
+    return sol.y[0, -1], sol.y[1, -1]
+
+
+def elastica_end_conditions(s_end, F, M, slope, t0, F2, beta):
+    """The elastica's two top conditions s(t0) = s_end, s'(t0) = slope by shooting (N m)."""
+    s_top, ds = elastica_shoot(s_end, F, M, t0, F2, beta)
+    return np.array([(s_top - s_end) * F2, (ds - slope) * F2 * t0])
+
+
+def _planar_elastica_residual(x, layout, spring, pose, payload):
+    """_planar_residual with the elastica's top conditions."""
+    return _planar_residual(x, layout, spring, pose, payload, elastica_end_conditions)
 
 
 # --------------------------------------------------------------------------- rod spine

@@ -57,18 +57,32 @@ def ref_linear_planar(layout, spring, pose_, payload):
     balance components with s_perp = psi = F_perp = M_perp = M_z = 0, two end conditions): a
     feasible point by least squares, an independent subset of the (rank-deficient) equations
     chosen there by pivoted QR, then SLSQP and a KKT polish."""
-    n = layout["N"]
     res = lambda z: ref._planar_linear_residual(z, layout, spring, pose_, payload)
-    x0 = np.zeros(3 + n)
+    x0 = np.zeros(3 + layout["N"])
     J = ref._cstep_jac(res, x0)
     x0[1:] = np.linalg.lstsq(J[:, 1:], -res(x0), rcond=None)[0]
+    return _least_norm_planar(res, x0, 1e-12)
+
+
+def _least_norm_planar(res, x0, tol):
+    """min sum T^2 over (s0, F1, M, T) with res = 0, from x0 (see ref_linear_planar)."""
+    n = len(x0) - 3
     scale = np.array([1e-2, 10, 0.5] + [10.0] * n)
     feas = least_squares(res, x0, jac=lambda z: ref._cstep_jac(res, z), method="trf", x_scale=scale,
                          xtol=1e-15, ftol=1e-15, gtol=1e-15).x
     rows = ref._independent_rows(ref._cstep_jac(res, feas))
     x, info = ref._min_norm(lambda z: res(z)[rows], feas, np.arange(3, 3 + n), -np.inf, None, scale)
-    assert info["kkt_residual"] < 1e-9 and np.abs(res(x)).max() < 1e-12
+    assert info["kkt_residual"] < 1e-9 and np.abs(res(x)).max() < tol
     return {"s0": x[0], "F1": x[1], "M": x[2], "T": x[3:], "rows": rows}
+
+
+def ref_elastica_planar(layout, spring, pose_, payload):
+    """The elastica's (18): min sum T^2 over (s0, F1, M, T) meeting the six balance components
+    and its two top conditions by DOP853 shooting from the base, started from the linear spine's
+    planar solution; the same subset-and-KKT route as ref_linear_planar."""
+    res = lambda z: ref._planar_elastica_residual(z, layout, spring, pose_, payload)
+    lin = ref_linear_planar(layout, spring, pose_, payload)
+    return _least_norm_planar(res, np.r_[lin["s0"], lin["F1"], lin["M"], lin["T"]], 1e-11)
 
 
 def ref_rod_planar(layout, spring, pose_, payload):
@@ -219,6 +233,62 @@ def test_turned_four_cables__the_paper_mechanism_turned():
     np.testing.assert_allclose(got.s0, want.s0, rtol=1e-9, atol=1e-15)
 
 
+# --- the elastica where planar exists (SPEC 5) ----------------------------------------------------
+
+@pytest.mark.parametrize("angles, poses", [((90, 150, 210, 270, 330, 30), [(20, 20), (37, 5), (90, 45), (200, 30)]),
+                                           (PENTA, [(20, 20), (90, 45)])])
+def test_elastica_planar__matches_the_shooting_reference(angles, poses):
+    """Six and five cables under the graph-form elastica (18) (collocated, default nodes) against
+    DOP853 shooting of (18) with the least sum T^2 (ref_elastica_planar): 4e-9 relative at 45 deg
+    (the collocation's own error), 1e-12 below."""
+    mech, (layout, spring, payload) = layout_of(angles)
+    ts, tp = (np.array(v, dtype=float) * DEG for v in zip(*poses))
+    sols = neckopt.solve_poses(mech, ts, tp, model="elastica")
+    assert (sols.distribution, sols.method) == ("planar", "newton")
+    for k, (s, p) in enumerate(poses):
+        sol = sols[k]
+        assert sol.status == "solved" and sol.residual <= 1e-9 and sol.spine_residual <= 1e-6 * F0 * T0, sol.message
+        assert all(getattr(sol, name) == 0 for name in OUT_OF_PLANE)
+        want = ref_elastica_planar(layout, spring, pose(s, p), payload)
+        np.testing.assert_allclose(sol.tensions, want["T"], rtol=1e-7, err_msg=str((s, p)))
+        for name in ("s0", "F1", "M"):
+            assert getattr(sol, name) == pytest.approx(want[name], rel=1e-7), (s, p, name)
+        assert np.abs(balance_of(sol, layout, payload, s, p)).max() <= 1e-9
+
+
+def test_elastica_planar__turned_four_cables__the_paper_elastica_turned():
+    """The planar system's elastica on four cables turned by 10 deg is the paper layout's
+    elastica (its own in-plane Newton, statics.py) at theta_s - 10 deg, pose by pose, down to the
+    verdict where the collocation no longer resolves (18) (55 deg at the default nodes)."""
+    paper = neckopt.load_config(PROTOTYPE)
+    turned = paper.replace(cable_angles=tuple(a + 10 * DEG for a in paper.cable_angles),
+                           platform_angles=tuple(a + 10 * DEG for a in paper.cable_angles))
+    ts = np.array([0, 20, 37, 90, 200, 200]) * DEG
+    tp = np.array([0, 20, 10, 45, 30, 55]) * DEG
+    got = neckopt.solve_poses(turned, ts + 10 * DEG, tp, model="elastica")
+    want = neckopt.solve_poses(paper, ts, tp, model="elastica")
+    np.testing.assert_array_equal(got.status, want.status)
+    assert list(got.status).count("failed") == 1 and "collocation unresolved" in got.messages[-1]
+    ok = want.status == "solved"
+    np.testing.assert_allclose(got.tensions[ok], want.tensions[ok], rtol=1e-11)
+    np.testing.assert_allclose(got.s0[ok], want.s0[ok], rtol=1e-11, atol=1e-16)
+    # |(18)| between the nodes of two Newton solutions of the same collocation: equal to the
+    # equations' convergence test (1e-11 of F0 t0 ~ 6e-11 N m)
+    np.testing.assert_allclose(got.spine_residual, want.spine_residual, rtol=0, atol=1e-11 * F0 * T0)
+
+
+def test_elastica_planar__straight_spine_regular__hex60():
+    """theta_p = 0 on six cables: no offset or in-plane loads, equal tensions carrying F2 - m g."""
+    mech = neckopt.load_config(HEX)
+    sols = neckopt.solve_poses(mech, np.array([0, 37, 90]) * DEG, 0.0, model="elastica")
+    assert (sols.status == "solved").all() and (sols.residual <= 1e-9).all()
+    assert np.abs(sols.s0).max() <= 1e-15 and np.abs(sols.F1).max() <= 1e-12 and np.abs(sols.M).max() <= 1e-12
+    T = sols.tensions
+    np.testing.assert_allclose(T, T[0, 0], rtol=1e-12)
+    vertical = np.sum(T[0] * T0 / sols.lengths[0])
+    assert vertical == pytest.approx(F0 - mech.payload.nominal[0] * mech.gravity, rel=1e-12)
+
+
 # --- the command line ------------------------------------------------------------------------------
 
 
@@ -238,6 +308,24 @@ def test_cli_solve_json__hex60_planar(capsys, jit):
     layout, spring, payload, _ = ref.load_mechanism(HEX)
     want = ref_linear_planar(layout, spring, pose(20, 15), payload)
     np.testing.assert_allclose(d["tensions"], want["T"], rtol=1e-9)
+
+
+def test_cli_solve_json__hex60_elastica_planar__and_where_planar_does_not_exist_exit_2(capsys):
+    # (CasADi's VM, as the rest of this file: compiling the elastica's KKT kernel takes ~30 s once)
+    code, out, err = run(capsys, "solve", HEX, "--theta-s", "20", "--theta-p", "15", "--model", "elastica", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert (d["model"], d["distribution"], d["status"]) == ("elastica", "planar", "solved")
+    assert d["residual"] <= 1e-9 and len(d["tensions"]) == 6 and all(d[k] == 0 for k in OUT_OF_PLANE)
+    layout, spring, payload, _ = ref.load_mechanism(HEX)
+    np.testing.assert_allclose(d["tensions"], ref_elastica_planar(layout, spring, pose(20, 15), payload)["T"],
+                               rtol=1e-7)
+    for args in (("--distribution", "min-norm"), ()):
+        config = HEX if args else TRI
+        code, out, err = run(capsys, "solve", config, "--theta-s", "20", "--theta-p", "15", "--model", "elastica",
+                             *args)
+        assert code == 2 and out == "" and err.count("\n") == 1
+        assert ("planar' only" if args else "needs a layout where the planar distribution exists") in err
 
 
 @pytest.mark.parametrize("config, turn, reason", [(TRI, 0, "3 cables"), (TRI, 5, "3 cables"),

@@ -263,6 +263,19 @@ def test_elastica__planar_only__feasible_any_not_decided(mech):
     assert s["feasible_any"] is None and "planar" in s["feasible_any_reason"]
 
 
+def test_elastica_on_hex60__planar__feasible_any_not_decided_where_planar_fails():
+    # A tension limit that planar breaks at the larger bends: no other distribution exists for the
+    # elastica, so feasible_any is not decided (not a crash in a min-norm it does not have).
+    mech = _config("hex60")
+    mech = mech.replace(limits=Limits(0.0, 14.0))
+    ws = analyse(mech, (12, 3), model="elastica")
+    s = ws.summary()
+    assert s["distribution"] == "planar" and s["feasible_any"] is None and "planar" in s["feasible_any_reason"]
+    assert 0 < s["feasible"] < s["poses"] and s["no_equilibrium"] == 0
+    direct = solve_poses(mech, ws.nominal.theta_s, ws.nominal.theta_p, model="elastica")
+    np.testing.assert_allclose(ws.nominal.tensions, direct.tensions, rtol=1e-12)
+
+
 @pytest.mark.parametrize("model,distribution,expect", [
     ("linear", "planar", "planar"), ("elastica", None, "elastica"), ("linear", "centered", "tension_max")])
 def test_general_workspace__distribution_that_cannot_be_used__input_error(model, distribution, expect):
