@@ -236,14 +236,37 @@ def _start_function(mech: Mechanism, spine: str, kind: str):
     return ca.Function("general_start", [q], [_start(mech, spine, kind, q)])
 
 
-def _continue(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> np.ndarray:
-    """Newton continued in theta_p from the straight spine (for the poses the batch lost)."""
+def _continue(mech: Mechanism, spine: str, kind: str, q: np.ndarray, near=None) -> np.ndarray:
+    """Newton continued in theta_p (for the poses the batch lost) in steps of theta_p /
+    CONTINUATION_STEPS: from `near` = (theta_p, row of _outputs) of a solved pose of the same
+    theta_s, height, payload and radii at a smaller bend, else from the straight spine."""
     rf, gm = _continuation_rootfinder(mech, spine, kind)
-    start = _start_function(mech, spine, kind)
-    w = np.array(start(np.r_[q[0], 0.0, q[2:]])).ravel()
-    for theta_p in np.linspace(0.0, q[1], CONTINUATION_STEPS + 1)[1:]:
+    if near is None:
+        frm, w = 0.0, np.array(_start_function(mech, spine, kind)(np.r_[q[0], 0.0, q[2:]])).ravel()
+    else:
+        frm, w = near[0], np.array(_row_start(mech, spine, kind)(near[1], np.r_[q[0], near[0], q[2:]])).ravel()
+    steps = max(1, int(math.ceil((q[1] - frm) / q[1] * CONTINUATION_STEPS - 1e-9)))
+    for theta_p in np.linspace(frm, q[1], steps + 1)[1:]:
         w = np.array(rf(w, np.r_[q[0], theta_p, q[2:]])).ravel()
     return np.array(_row_function(mech, spine, kind)(w[:gm.nz], q)).ravel()
+
+
+@functools.lru_cache(maxsize=32)
+def _row_start(mech: Mechanism, spine: str, kind: str) -> ca.Function:
+    """(row of _outputs, q) -> w of the kind's Newton system at that solution (its zeta reduced
+    from the general one for a planar kind, the KKT's multipliers by least squares)."""
+    row_model, sys_model = _row_model(mech, spine, kind), _model(mech, spine, kind)
+    row = row_model.sym("row", row_model.nz)
+    q = row_model.sym("q", len(general.Q_NAMES))
+    zeta = sys_model.reduce(row, q) if _is_planar(kind) and spine != "elastica" else row
+    w = ca.vertcat(zeta, multipliers(sys_model, zeta, q)) if kind.endswith("kkt") else zeta
+    return ca.Function("row_start", [row, q], [w])
+
+
+def _nearest_solved(q: np.ndarray, solved: np.ndarray, k: int):
+    """The solved pose of q[k]'s theta_s, height, payload and radii with the largest smaller bend."""
+    same = solved & (q[:, 1] < q[k, 1]) & (q[:, [0, 2, 3, 4, 5, 6]] == q[k, [0, 2, 3, 4, 5, 6]]).all(axis=1)
+    return None if not same.any() else int(np.flatnonzero(same)[np.argmax(q[same, 1])])
 
 
 @dataclass(frozen=True)
@@ -284,10 +307,18 @@ def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[
     mech = general.physics(mech)
     gm = _row_model(mech, spine, kind)
     data = newton_kernel(mech, spine, kind)(q)
-    # A far root (off_branch) is as lost as no root: the path from the straight spine leads to the
-    # physical one (hex60's rod at 74-75 deg of bend towards a cable).
-    for k in np.flatnonzero(~_converged(data) | off_branch(Rows(gm.n, gm.nz, data), q[:, 2])):
-        data[k] = _continue(mech, spine, kind, q[k])
+    # A far root (off_branch) is as lost as no root: the path in theta_p leads to the physical one
+    # (hex60's rod at 74-75 deg of bend towards a cable). It starts from the nearest smaller bend
+    # the batch solved (a workspace grid's lost poses are its largest bends), else from straight.
+    lost = lambda d, t0s: ~_converged(d) | off_branch(Rows(gm.n, gm.nz, d), t0s)    # noqa: E731
+    solved = ~lost(data, q[:, 2])
+    for k in sorted(np.flatnonzero(~solved), key=lambda i: q[i, 1]):       # smaller bends first
+        j = _nearest_solved(q, solved, k)
+        if j is not None:
+            data[k] = _continue(mech, spine, kind, q[k], (q[j, 1], data[j, :gm.nz]))
+        if j is None or lost(data[k:k + 1], q[k:k + 1, 2])[0]:
+            data[k] = _continue(mech, spine, kind, q[k])
+        solved[k] = not lost(data[k:k + 1], q[k:k + 1, 2])[0]
     ok = _converged(data)
     return Rows(gm.n, gm.nz, data), ok
 

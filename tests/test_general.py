@@ -124,8 +124,8 @@ def test_hex60_min_norm__matches_reference__linear():
 
 def test_hex60_rod__large_bends_towards_a_cable__stay_on_the_physical_branch():
     # Bent towards a cable (theta_s = 90, 30 deg) at 74-75 deg, Newton from the default start finds
-    # a far root (offset > t0) of hex60's rod; the continuation from the straight spine must give
-    # the branch of the smaller bends. Checked against the reference's own min-norm rod from
+    # a far root (offset > t0) of hex60's rod; the continuation in theta_p must give the branch of
+    # the smaller bends. Checked against the reference's own min-norm rod from
     # neckopt's 72 deg (its default start, the linear min-norm, loses the branch there too). No
     # distribution keeps these tensions in [0, inf): the limit is lowered so that the min-norm is
     # the plain least sum T^2 on both sides (the rod's limited NLP takes ~2 s a pose in the VM).
@@ -138,6 +138,10 @@ def test_hex60_rod__large_bends_towards_a_cable__stay_on_the_physical_branch():
     assert (sols.status == "solved").all() and (sols.residual <= 1e-9).all(), sols.messages
     assert (np.diff(sols.s0[:4]) > 0).all() and (sols.s0 < mech.t0).all()
     np.testing.assert_allclose(sols[4].tensions, np.roll(sols[3].tensions, -1), rtol=1e-9)  # 60 deg turn
+    # In the batch the lost poses continue from the nearest smaller bend solved; alone, from the
+    # straight spine: the same root.
+    alone = neckopt.solve(mech, 90 * DEG, 75 * DEG, model="rod")
+    np.testing.assert_allclose(alone.tensions, sols[3].tensions, rtol=1e-10)
     at72 = sols[1]
     guess = [at72.F1, at72.F_perp, at72.F2, at72.M, at72.M_perp, at72.M_z, at72.s0, at72.s_perp, at72.twist,
              *at72.tensions]
