@@ -118,7 +118,9 @@ def compare(mech: Mechanism, theta_s: float, theta_p, t0: float | None = None,
     """
     t0 = mech.t0 if t0 is None else t0
     tp = np.asarray(theta_p, dtype=float)
-    sols = {model: solve_poses(mech, theta_s, tp, t0, model=model,
+    # One distribution for the three: the elastica's (planar) -- off the paper's layout linear and
+    # rod would default to min-norm and the gaps would mix the spine with the distribution.
+    sols = {model: solve_poses(mech, theta_s, tp, t0, model=model, distribution="planar",
                                method="newton" if model == "elastica" else None) for model in MODELS}
     three = mech.replace(cable_angles=tuple(math.radians(a) for a in (90, 210, 330)),
                          platform_angles=tuple(math.radians(a) for a in (90, 210, 330)),

@@ -657,7 +657,7 @@ def general_tensions(mech: Mechanism, model: str, kind: str, ts, tp, a, b):
     q = _pose_q(mech, np.tile(ts, D), np.tile(tp, D), np.repeat(a, K), np.repeat(b, K))
     rows, ok = dist.newton_rows(mech, model, kind, q)
     T = rows.field("T").copy()
-    T[~ok] = np.nan
+    T[~ok | dist.off_branch(rows, q[:, 2])] = np.nan
     zeta = rows.zeta
     if kind == "kkt":
         zeta = np.hstack([zeta, np.array(_multipliers(mech, model).map(len(q))(zeta.T, q.T)).T])

@@ -747,6 +747,13 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
         for k in np.flatnonzero(x >= 2 * math.pi):
             status[k] = "buckled"
             messages[k] = f"the compression exceeds the critical load (x = {x[k]:.4g} >= 2 pi)"
+    if spine == "elastica":
+        # and, as on the paper's layout, s0 >= 0 for theta_p > 0 (statics.on_branch)
+        from .statics import on_branch
+        for k in np.flatnonzero(~on_branch(rows.field("s0"), tp, t0s) & (status == "solved")):
+            status[k] = "failed"
+            messages[k] = (f"off the physical branch: s0 = {rows.field('s0')[k]:.6g} m < 0 at theta_p = "
+                           f"{math.degrees(tp[k]):.6g} deg")
     for k in np.flatnonzero(off_branch(rows, t0s) & (status == "solved")):
         status[k] = "failed"
         messages[k] = (f"off the physical branch: twist {rows.field('twist')[k]:.4g} rad, offset "

@@ -412,8 +412,12 @@ def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndar
     b = mech.platform_radius if b is None else b
     pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])
     F2 = spring.compression_load(mech.spring, t0)
-    return pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp, np.array([t0, m, h, a, b, F2], dtype=float),
-                                 grid_symmetry(theta_s))
+    T, l, r, worst = pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp,
+                                           np.array([t0, m, h, a, b, F2], dtype=float), grid_symmetry(theta_s))
+    # The residual's max abs skips NaN (CasADi's fmax): a row whose in-plane numbers are not
+    # finite has no worst residual either.
+    worst[~np.isfinite(pp).all(axis=1)] = np.nan
+    return T, l, r, worst
 
 
 #: How close the grid's angles must be to their images under the layout's symmetries for the

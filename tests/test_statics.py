@@ -239,6 +239,17 @@ def test_symmetric_grid_kernel__equals_every_pose_evaluated(mech, symmetry):
         np.testing.assert_allclose(m, d, rtol=1e-12)
 
 
+def test_grid_kernel__row_with_in_plane_numbers_not_finite__has_no_worst_residual(mech):
+    # CasADi's max abs skips NaN entries: a row whose F1 alone is NaN would balance to rounding.
+    from neckopt import baselines, kernels
+    ts = 2 * np.pi * np.arange(8) / 8
+    tp = np.radians([5.0, 10.0, 15.0])
+    sol = np.column_stack(baselines.linear_inplane(mech, tp, mech.t0))
+    sol[1, 1] = np.nan
+    worst = kernels.grid(mech, ts, tp, sol, mech.t0, *mech.payload.nominal)[3]
+    assert np.isnan(worst[1]) and (worst[[0, 2]] <= 1e-9).all()
+
+
 def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
     # Rows past the physical branch (80 deg), near buckling and a heavy payload with no root of (25):
     # the grid judges each theta_p row once, solve_poses every pose; they must agree pose by pose.
