@@ -35,7 +35,6 @@ import numpy as np
 from . import certify, formulation, kernels
 from . import distribution as dist
 from .config import MEASURES, OBJECTIVES, Limits, Mechanism
-from .general import build_general
 from .problem import nlp_solver, solver_iterations, solver_status
 from .statics import CODE, solve_keys
 PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
@@ -634,11 +633,10 @@ def general_kind(mech: Mechanism, model: str, distribution: str | None) -> tuple
     """(distribution, system kind) of a general design, or InputError saying why there is none."""
     from .config import InputError
     chosen = dist.check_distribution(mech, distribution, model)
-    kind = "square" if mech.n_cables == 3 else "kkt"
-    if kind == "kkt" and chosen != "min-norm":
-        raise InputError(f"design of {mech.name} with distribution {chosen!r} and model {model!r}: "
-                         "a redundant layout is designed under min-norm only (its tensions are a KKT system)")
-    return chosen, kind
+    if chosen == "centered" and mech.n_cables > 3:
+        raise InputError(f"design of {mech.name} with distribution 'centered': a redundant layout is designed "
+                         "under min-norm or planar only (their tensions are a Newton system the NLP embeds)")
+    return chosen, dist._kind(mech.n_cables, "min-norm" if chosen == "centered" else chosen)
 
 
 def _pose_q(mech, ts, tp, a, b):
@@ -658,17 +656,9 @@ def general_tensions(mech: Mechanism, model: str, kind: str, ts, tp, a, b):
     rows, ok = dist.newton_rows(mech, model, kind, q)
     T = rows.field("T").copy()
     T[~ok | dist.off_branch(rows, q[:, 2])] = np.nan
-    zeta = rows.zeta
-    if kind == "kkt":
-        zeta = np.hstack([zeta, np.array(_multipliers(mech, model).map(len(q))(zeta.T, q.T)).T])
-    return T.reshape(D, K, -1), zeta
-
-
-@functools.lru_cache(maxsize=16)
-def _multipliers(mech, model):
-    gm = build_general(mech, model)
-    z, q = gm.sym("z", gm.nz), gm.sym("q", 7)
-    return ca.Function("design_multipliers", [z, q], [dist.multipliers(gm, z, q)])
+    # the blocks of the kind's Newton system (a planar zeta reduced, a KKT's multipliers added)
+    W = np.array(dist.row_start(mech, model, kind).map(len(q))(rows.zeta.T, q.T)).T
+    return T.reshape(D, K, -1), W
 
 
 @dataclass(frozen=True)
@@ -696,7 +686,7 @@ def general_problem(mech: Mechanism, model: str, kind: str, objective: str, meas
     # MX around the per-pose system's map: one block and a loop, built in a fraction of the time
     # that K inlined SX copies (and their Hessian) take, which a single design does not win back.
     Sym = ca.MX
-    nw = gm.nz + (gm.ng if kind == "kkt" else 0)
+    nw = gm.nz + (gm.ng if kind.endswith("kkt") else 0)
     ab = Sym.sym("ab", 2)
     n_levels = {"average": K if measure == "max" else 0, "minmax": 1}[objective]
     u = Sym.sym("u", n_levels)
@@ -724,7 +714,10 @@ def general_problem(mech: Mechanism, model: str, kind: str, objective: str, meas
     solver = _nlp(name, {"x": x, "p": p, "f": f, "g": g}, "ipopt", jit=False)
     box = np.full(nw, np.inf)
     box[:gm.nz] = dist.BOX["other"]
-    box[:3] = dist.BOX["offset"], dist.BOX["offset"], dist.BOX["twist"]
+    if kind.startswith("planar_"):
+        box[0] = dist.BOX["offset"]                     # s0 (the planar zeta's first entry)
+    else:
+        box[:3] = dist.BOX["offset"], dist.BOX["offset"], dist.BOX["twist"]
     return GeneralProblem(solver, nw, gm.n, n_levels, epi.numel() // K, K, box,
                           ca.Function(f"{name}_fg", [x, p], [f, g]))
 
@@ -796,7 +789,7 @@ def _general_worst_pose(mech, model, kind):
     """max c . T over one pose (theta_s, theta_p) and its block at fixed (a, b): p = (a, b, c[N])."""
     F, gm = dist.newton_system(mech, model, kind)
     Sym = ca.SX if model == "linear" else ca.MX
-    nw = gm.nz + (gm.ng if kind == "kkt" else 0)
+    nw = gm.nz + (gm.ng if kind.endswith("kkt") else 0)
     x = Sym.sym("x", 2 + nw)
     p = Sym.sym("p", 2 + gm.n)
     m, h = mech.payload.nominal

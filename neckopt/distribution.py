@@ -251,6 +251,11 @@ def _continue(mech: Mechanism, spine: str, kind: str, q: np.ndarray, near=None) 
     return np.array(_row_function(mech, spine, kind)(w[:gm.nz], q)).ravel()
 
 
+def row_start(mech: Mechanism, spine: str, kind: str) -> ca.Function:
+    """_row_start of a mechanism's physics (design's NLP blocks start from it)."""
+    return _row_start(general.physics(mech), spine, kind)
+
+
 @functools.lru_cache(maxsize=32)
 def _row_start(mech: Mechanism, spine: str, kind: str) -> ca.Function:
     """(row of _outputs, q) -> w of the kind's Newton system at that solution (its zeta reduced
@@ -545,10 +550,14 @@ class PlanarSystem:
     reduce: ca.Function | None
     report: ca.Function | None = None
     scale: np.ndarray | None = None
+    t_scale: float = 1.0            # the tensions' scale in zeta (N)
 
     @property
     def sym(self):
         return ca.MX.sym if self.spine == "rod" else ca.SX.sym
+
+    def tension_scale(self) -> float:
+        return self.t_scale
 
 
 #: The general model's entries the planar system keeps (scaled alike): s0 (and F1, F2, M).
@@ -596,7 +605,8 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
         red += [w[3] * cs + w[4] * ss, w[5], -w[6] * ss + w[7] * cs]
     reduce = ca.Function(f"planar_{spine}_reduce", [zg, q], [ca.vertcat(*red, w[gm.t_slice]) / scale])
     start = ca.Function(f"planar_{spine}_start", [q], [reduce(gm.start(q), q)])
-    return PlanarSystem(spine, N, nz, int(g_p.numel()), slice(len(lead), nz), residual, start, expand, reduce)
+    return PlanarSystem(spine, N, nz, int(g_p.numel()), slice(len(lead), nz), residual, start, expand, reduce,
+                        t_scale=gm.tension_scale())
 
 
 def _odd_rows(mech: Mechanism, T, lengths, theta_s):
@@ -639,7 +649,7 @@ def _planar_elastica(mech: Mechanism) -> PlanarSystem:
                           spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
                          ["zeta", "q"], list(REPORT))
     return PlanarSystem("elastica", N, nz, int(g.numel()), slice(n + 4, nz), residual, None, None, None, report,
-                        scale)
+                        scale, F0 / N)
 
 
 def _elastica_start(mech: Mechanism, zeta_lin, q):

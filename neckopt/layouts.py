@@ -85,7 +85,7 @@ def compare(mechs: list[Mechanism], models=("linear", "rod"), limit_sets=((0.0, 
         from .design import design
         for mech in mechs:
             for model in models:
-                # The general design takes the rod on a redundant layout under min-norm only.
+                # The study designs the rod on a redundant layout under min-norm (its shipped results).
                 dist = "min-norm" if model == "rod" and mech.n_cables > 3 else None
                 try:
                     results.append((mech.name, model, design(mech, "minmax", "max", model, dist)))

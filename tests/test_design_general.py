@@ -163,6 +163,24 @@ def test_paper_layout__default_path_unchanged():
     assert (res.a, res.b) == pytest.approx((record["a"], record["b"]), abs=1e-6)
 
 
+@pytest.mark.parametrize("objective, measure", [("average", "sum"), ("minmax", "max")])
+def test_turned_four_cables__planar_design_is_the_papers(objective, measure):
+    """The paper's layout turned by 25 deg under `planar` (the paper's (13) turned, its NLP blocks the
+    planar system's square Newton system) has the paper's optimum: the designs average and maximise
+    over the whole circle of theta_s. Under min-norm the min-max optimum is another one."""
+    paper = load_config(ROOT / "configs/gao2012.yaml")
+    turned = paper.replace(cable_angles=tuple(a + math.radians(25) for a in paper.cable_angles),
+                           platform_angles=tuple(a + math.radians(25) for a in paper.cable_angles))
+    want = design(paper, objective, measure)
+    got = design(turned, objective, measure, distribution="planar")
+    assert got.status == "solved" and got.distribution == "planar"
+    assert got.value == pytest.approx(want.value, rel=1e-9)
+    assert (got.a, got.b) == pytest.approx((want.a, want.b), abs=1e-6)
+    if objective == "minmax":
+        other = design(turned, objective, measure, distribution="min-norm")
+        assert other.status == "solved" and other.value > got.value * 1.05
+
+
 def test_design_general__centered_distribution_refused(hex60):
     with pytest.raises(InputError, match="min-norm"):
         design(hex60.replace(limits=Limits(0.0, 30.0)), "average", "sum", distribution="centered")

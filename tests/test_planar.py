@@ -289,6 +289,23 @@ def test_elastica_planar__straight_spine_regular__hex60():
     assert vertical == pytest.approx(F0 - mech.payload.nominal[0] * mech.gravity, rel=1e-12)
 
 
+def test_elastica_planar__min_max_design_on_hex60():
+    """The general design embeds the planar elastica's KKT blocks: its min-max T_max is the
+    largest tension over the workspace at its design (no grid pose above it, the densest within
+    1e-4) and below the linear spine's, as on the paper's layout."""
+    from neckopt.design import design
+    from neckopt.statics import solve_grid
+    from neckopt.workspace import grid_angles
+    mech = neckopt.load_config(HEX)
+    res = design(mech, "minmax", "max", "elastica")
+    assert res.status == "solved" and res.distribution == "planar"
+    ts, tp = grid_angles(72, 10, mech.theta_p_max)
+    grid = solve_grid(mech.replace(base_radius=res.a, platform_radius=res.b), ts, tp, model="elastica")
+    assert (grid.status == "solved").all()
+    assert grid.tensions.max() <= res.value * (1 + 1e-9) and res.value <= grid.tensions.max() * (1 + 1e-4)
+    assert res.value < design(mech, "minmax", "max", "linear", "planar").value
+
+
 # --- the command line ------------------------------------------------------------------------------
 
 
