@@ -181,6 +181,19 @@ def test_turned_four_cables__planar_design_is_the_papers(objective, measure):
         assert other.status == "solved" and other.value > got.value * 1.05
 
 
+def test_turned_four_cables__planar_min_max_sum__within_the_exchange_tolerance():
+    """Min-max T_sum has a flat valley: the general exchange stops when its local search's maximum
+    at the design is within 1e-6 of the NLP's level, so the value may sit that far below the
+    continuous maximum (here 9e-7), which certified_max reports, equal to the paper path's."""
+    paper = load_config(ROOT / "configs/gao2012.yaml")
+    turned = paper.replace(cable_angles=tuple(a + math.radians(25) for a in paper.cable_angles),
+                           platform_angles=tuple(a + math.radians(25) for a in paper.cable_angles))
+    want = design(paper, "minmax", "sum")
+    got = design(turned, "minmax", "sum", distribution="planar")
+    assert got.status == "solved" and got.value <= got.certified_max <= got.value * (1 + 1e-6)
+    assert got.certified_max == pytest.approx(want.value, rel=1e-9)
+
+
 def test_design_general__centered_distribution_refused(hex60):
     with pytest.raises(InputError, match="min-norm"):
         design(hex60.replace(limits=Limits(0.0, 30.0)), "average", "sum", distribution="centered")
