@@ -245,7 +245,7 @@ def _continue(mech: Mechanism, spine: str, kind: str, q: np.ndarray, near=None) 
         frm, w = 0.0, np.array(_start_function(mech, spine, kind)(np.r_[q[0], 0.0, q[2:]])).ravel()
     else:
         frm, w = near[0], np.array(_row_start(mech, spine, kind)(near[1], np.r_[q[0], near[0], q[2:]])).ravel()
-    steps = max(1, int(math.ceil((q[1] - frm) / q[1] * CONTINUATION_STEPS - 1e-9)))
+    steps = max(1, int(math.ceil((q[1] - frm) / q[1] * CONTINUATION_STEPS - 1e-9))) if q[1] > 0 else 1
     for theta_p in np.linspace(frm, q[1], steps + 1)[1:]:
         w = np.array(rf(w, np.r_[q[0], theta_p, q[2:]])).ravel()
     return np.array(_row_function(mech, spine, kind)(w[:gm.nz], q)).ravel()

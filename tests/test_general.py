@@ -150,6 +150,15 @@ def test_hex60_rod__large_bends_towards_a_cable__stay_on_the_physical_branch():
     assert_matches(sols[3], expected, 1e-5, 75)
 
 
+def test_continuation__from_the_straight_spine_at_theta_p_zero(tri):
+    # A lost straight pose has no bend to continue along: one Newton solve from the straight start.
+    from neckopt import distribution as dist, general
+    mech = general.physics(tri[0])
+    q = np.array([0.3, 0.0, 0.085, 0.05, 0.0, 0.06, 0.05])
+    row = dist._continue(mech, "linear", "square", q)
+    assert dist._converged(row[None])[0]
+
+
 def test_paper_layout_planar_rod__matches_reference__5_to_75_deg(paper):
     mech, (layout, spring, payload, _) = paper
     bends = np.arange(5, 80, 5)
