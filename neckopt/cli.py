@@ -80,7 +80,7 @@ def _grid(text: str) -> tuple[int, int]:
 def _add_distribution(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distribution", choices=api.DISTRIBUTIONS,
                         help="tension distribution of a redundant layout (SPEC 5; default: planar on the "
-                             "paper's layout, min-norm elsewhere)")
+                             "paper's layout and for the elastica, min-norm elsewhere)")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -24,7 +24,7 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
 the NLP. The cable-cable distance is checked there, not constrained: on the paper's layout the
-cables stay > 5 cm apart, and a design they fail is reported failed. The min-max is the check grid's maximum (design.py adds a continuous
+cables stay > 4 cm apart (41.7 mm at a = b = 30 mm), and a design they fail is reported failed. The min-max is the check grid's maximum (design.py adds a continuous
 local search between its poses for the radii alone; here the continuous maximum is higher by a
 few 1e-6 relative). Ties -- the tensions see the spring only through F2 and beta, so a family of
 springs is equally good -- are broken by the least wire volume (TIE_BREAK).

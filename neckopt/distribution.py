@@ -20,8 +20,9 @@ balance (1')-(2') and the spine's conditions:
   out-of-plane components (of rank two) -- square for four cables (the paper's (13) turned with
   the layout), the least sum T_i^2 by Newton on its KKT system for five or more.
 
-Newton's method runs compiled over blocks of poses (kernels.py); a pose it does not converge at
-is continued in theta_p from the straight spine. NLPs run on blocks of BLOCK poses at once
+Newton's method runs compiled over blocks of poses (kernels.py); a pose it does not converge at,
+or converges to a far root at (off_branch), is continued in theta_p from the nearest smaller bend
+the batch solved at its theta_s, else from the straight spine. NLPs run on blocks of BLOCK poses at once
 (separable, so one IPOPT call is the same as BLOCK small ones).
 """
 from __future__ import annotations

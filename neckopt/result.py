@@ -90,7 +90,7 @@ class Solutions:
     """A batch of poses as arrays (K poses; tensions and lengths K x N for N cables).
 
     s_perp, twist, F_perp, M_perp, M_z are None where the model has none (Assumption 1): zero.
-    messages holds one string per pose, or is () when no pose has one.
+    messages holds one string per pose ("" where there is none to give), or is () for none at all.
     """
     model: str
     method: str
