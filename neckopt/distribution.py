@@ -261,7 +261,7 @@ def row_start(mech: Mechanism, spine: str, kind: str) -> ca.Function:
 def _row_start(mech: Mechanism, spine: str, kind: str) -> ca.Function:
     """(row of _outputs, q) -> w of the kind's Newton system at that solution (its zeta reduced
     from the general one for a planar kind, the KKT's multipliers by least squares)."""
-    row_model, sys_model = _row_model(mech, spine, kind), _model(mech, spine, kind)
+    row_model, sys_model = _row_model(mech, spine), _model(mech, spine, kind)
     row = row_model.sym("row", row_model.nz)
     q = row_model.sym("q", len(general.Q_NAMES))
     zeta = sys_model.reduce(row, q) if _is_planar(kind) and spine != "elastica" else row
@@ -311,7 +311,7 @@ def _converged(data: np.ndarray) -> np.ndarray:
 def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[Rows, np.ndarray]:
     """Solve K poses q (K x 7) by Newton; (rows, converged mask)."""
     mech = general.physics(mech)
-    gm = _row_model(mech, spine, kind)
+    gm = _row_model(mech, spine)
     data = newton_kernel(mech, spine, kind)(q)
     # A far root (off_branch) is as lost as no root: the path in theta_p leads to the physical one
     # (hex60's rod at 74-75 deg of bend towards a cable). It starts from the nearest smaller bend
@@ -329,7 +329,7 @@ def newton_rows(mech: Mechanism, spine: str, kind: str, q: np.ndarray) -> tuple[
     return Rows(gm.n, gm.nz, data), ok
 
 
-def _row_model(mech: Mechanism, spine: str, kind: str):
+def _row_model(mech: Mechanism, spine: str):
     """The model whose zeta leads a row of _outputs: the general one, the elastica's planar system."""
     return planar_system(mech, spine) if spine == "elastica" else build_general(mech, spine)
 
@@ -549,16 +549,15 @@ class PlanarSystem:
     start: ca.Function | None
     expand: ca.Function | None
     reduce: ca.Function | None
+    scale: np.ndarray               # z = scale * zeta
     report: ca.Function | None = None
-    scale: np.ndarray | None = None
-    t_scale: float = 1.0            # the tensions' scale in zeta (N)
 
     @property
     def sym(self):
         return ca.MX.sym if self.spine == "rod" else ca.SX.sym
 
     def tension_scale(self) -> float:
-        return self.t_scale
+        return float(self.scale[self.t_slice][0])
 
 
 #: The general model's entries the planar system keeps (scaled alike): s0 (and F1, F2, M).
@@ -576,12 +575,12 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
         return _planar_elastica(mech)
     gm = build_general(mech, spine)
     N, lead = gm.n, _PLANAR_LEAD[spine]
-    scale = ca.DM(np.r_[gm.scale[lead], gm.scale[gm.t_slice]])
+    scale = np.r_[gm.scale[lead], gm.scale[gm.t_slice]]
     nz = len(lead) + N
     Sym = ca.SX if spine == "linear" else ca.MX
     zeta, q = Sym.sym("zeta", nz), Sym.sym("q", len(general.Q_NAMES))
     cs, ss = ca.cos(q[0]), ca.sin(q[0])
-    z = zeta * scale
+    z = zeta * ca.DM(scale)
     s0, T = z[0], z[len(lead):]
     if spine == "linear":
         full = ca.vertcat(s0 * cs, s0 * ss, 0, T)
@@ -604,10 +603,10 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
     red = [w[0] * cs + w[1] * ss]
     if spine == "rod":
         red += [w[3] * cs + w[4] * ss, w[5], -w[6] * ss + w[7] * cs]
-    reduce = ca.Function(f"planar_{spine}_reduce", [zg, q], [ca.vertcat(*red, w[gm.t_slice]) / scale])
+    reduce = ca.Function(f"planar_{spine}_reduce", [zg, q], [ca.vertcat(*red, w[gm.t_slice]) / ca.DM(scale)])
     start = ca.Function(f"planar_{spine}_start", [q], [reduce(gm.start(q), q)])
     return PlanarSystem(spine, N, nz, int(g_p.numel()), slice(len(lead), nz), residual, start, expand, reduce,
-                        t_scale=gm.tension_scale())
+                        scale)
 
 
 def _odd_rows(mech: Mechanism, T, lengths, theta_s):
@@ -649,16 +648,16 @@ def _planar_elastica(mech: Mechanism) -> PlanarSystem:
                          [s0, zero, zero, F1, zero, F2, M, zero, zero, T.T, lengths, ca.mmax(ca.fabs(r6)),
                           spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
                          ["zeta", "q"], list(REPORT))
-    return PlanarSystem("elastica", N, nz, int(g.numel()), slice(n + 4, nz), residual, None, None, None, report,
-                        scale, F0 / N)
+    return PlanarSystem("elastica", N, nz, int(g.numel()), slice(n + 4, nz), residual, None, None, None, scale,
+                        report)
 
 
 def _elastica_start(mech: Mechanism, zeta_lin, q):
     """The planar elastica's zeta from the planar linear solution zeta_lin: its s0, loads and
     tensions, and its profile (20) at the collocation nodes."""
-    el, gl = planar_system(mech, "elastica"), build_general(mech, "linear")
-    z = zeta_lin * ca.DM(np.r_[gl.scale[0], gl.scale[gl.t_slice]])
-    F_tip, M_tip = gl.loads(planar_system(mech, "linear").expand(zeta_lin, q), q)
+    el, lin = planar_system(mech, "elastica"), planar_system(mech, "linear")
+    z = zeta_lin * ca.DM(lin.scale)
+    F_tip, M_tip = build_general(mech, "linear").loads(lin.expand(zeta_lin, q), q)
     cs, ss, t0 = ca.cos(q[0]), ca.sin(q[0]), q[2]
     s0, F1, M = z[0], F_tip[0] * cs + F_tip[1] * ss, -M_tip[0] * ss + M_tip[1] * cs
     nodes = ca.DM(spring.chebyshev_nodes(mech.elastica_nodes)) * t0
@@ -728,7 +727,8 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
     compression; `failed`, with the reason, otherwise. Unsolved poses carry NaN.
     """
     from .result import Solutions
-    from .statics import RESIDUAL_RTOL, SPINE_RTOL, STATUS_DTYPE
+    from .statics import (RESIDUAL_RTOL, SPINE_RTOL, STATUS_DTYPE, collocation_message, on_branch,
+                          s0_branch_message)
     n = len(ts)
     a, b = mech.base_radius, mech.platform_radius
     q = np.column_stack([ts, tp, t0s, ms, hs, np.full(n, a), np.full(n, b)])
@@ -744,27 +744,22 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
         if not messages[k]:
             messages[k] = (f"Newton did not converge, also continued in theta_p from the straight spine "
                            f"(scaled equations {rows.equations[k]:.3g}, balance residual {residual[k]:.3g})")
-    if spine == "elastica":
-        # As on the paper's layout (statics._verdicts): a collocation that does not resolve (18)
-        # between its nodes is not a solution of (18).
-        F2t0 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float) * t0s
-        spine_r = rows.field("spine_r")
-        for k in np.flatnonzero(~(spine_r <= SPINE_RTOL * F2t0) & (status == "solved")):
-            status[k] = "failed"
-            messages[k] = (f"collocation unresolved: |(18)| between the nodes = {spine_r[k]:.3g} N m > "
-                           f"{SPINE_RTOL * F2t0[k]:.3g} N m (raise elastica.nodes, now {mech.elastica_nodes})")
     if spine in ("linear", "elastica"):
         x = np.asarray(spring.buckling_parameter(mech.spring, t0s), dtype=float)
         for k in np.flatnonzero(x >= 2 * math.pi):
             status[k] = "buckled"
             messages[k] = f"the compression exceeds the critical load (x = {x[k]:.4g} >= 2 pi)"
     if spine == "elastica":
-        # and, as on the paper's layout, s0 >= 0 for theta_p > 0 (statics.on_branch)
-        from .statics import on_branch
-        for k in np.flatnonzero(~on_branch(rows.field("s0"), tp, t0s) & (status == "solved")):
+        # As on the paper's layout (statics._verdicts): a collocation that does not resolve (18)
+        # between its nodes is not a solution of (18), and s0 >= 0 for theta_p > 0.
+        F2t0 = np.asarray(spring.compression_load(mech.spring, t0s), dtype=float) * t0s
+        spine_r, s0 = rows.field("spine_r"), rows.field("s0")
+        for k in np.flatnonzero(~(spine_r <= SPINE_RTOL * F2t0) & (status == "solved")):
             status[k] = "failed"
-            messages[k] = (f"off the physical branch: s0 = {rows.field('s0')[k]:.6g} m < 0 at theta_p = "
-                           f"{math.degrees(tp[k]):.6g} deg")
+            messages[k] = collocation_message(spine_r[k], F2t0[k], mech.elastica_nodes)
+        for k in np.flatnonzero(~on_branch(s0, tp, t0s) & (status == "solved")):
+            status[k] = "failed"
+            messages[k] = s0_branch_message(s0[k], tp[k])
     for k in np.flatnonzero(off_branch(rows, t0s) & (status == "solved")):
         status[k] = "failed"
         messages[k] = (f"off the physical branch: twist {rows.field('twist')[k]:.4g} rad, offset "

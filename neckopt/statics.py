@@ -445,6 +445,17 @@ def _assemble(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, resi
                      np.asarray(iterations, dtype=int), tuple(messages), mechanism=mech)
 
 
+def collocation_message(spine_residual: float, F2t0: float, nodes: int) -> str:
+    """Why an elastica pose whose collocation does not resolve (18) between its nodes is failed."""
+    return (f"collocation unresolved: |(18)| between the nodes = {spine_residual:.3g} N m > "
+            f"{SPINE_RTOL * F2t0:.3g} N m (raise elastica.nodes, now {nodes})")
+
+
+def s0_branch_message(s0: float, theta_p: float) -> str:
+    """Why a pose with s0 < 0 at a bend (on_branch) is not the physical solution."""
+    return f"off the physical branch: s0 = {s0:.6g} m < 0 at theta_p = {math.degrees(theta_p):.6g} deg"
+
+
 def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol, spine_residual,
               inplane_residual, x, unbalanced, unresolved, off_branch, warn) -> tuple:
     """Why each pose is not solved (and a word on solved ones near the buckling limit); the
@@ -457,8 +468,7 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
 
     def collocation(k):
         F2t0 = float(spring.compression_load(mech.spring, t0s[k])) * t0s[k]
-        return (f"collocation unresolved: |(18)| between the nodes = {float(spine_residual[k]):.3g} N m > "
-                f"{SPINE_RTOL * F2t0:.3g} N m (raise elastica.nodes, now {mech.elastica_nodes})")
+        return collocation_message(float(spine_residual[k]), F2t0, mech.elastica_nodes)
     for k in explain:
         xk, t0k = float(at(x, k)), float(t0s[k])
         margin = (2 * math.pi / xk) ** 2
@@ -473,7 +483,7 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
             why = (f"balance residual {residual[k]:.3g} > {float(at(tol, k)):.3g} "
                    f"(RESIDUAL_RTOL x max(F2 + m g, max |T_i|))") + (f", {near}" if warn[k] else "")
         elif off_branch[k]:
-            why = f"off the physical branch: s0 = {s0[k]:.6g} m < 0 at theta_p = {math.degrees(tp[k]):.6g} deg"
+            why = s0_branch_message(s0[k], tp[k])
         elif unresolved[k]:
             why = collocation(k)
         elif c == code_in[k] and out[k]:
@@ -489,7 +499,7 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
             elif not float(spine_residual[k]) <= SPINE_RTOL * F2t0:
                 why = collocation(k)
             else:
-                why = f"off the physical branch: s0 = {s0[k]:.6g} m < 0 at theta_p = {math.degrees(tp[k]):.6g} deg"
+                why = s0_branch_message(s0[k], tp[k])
         elif warn[k]:
             why = near
         else:
