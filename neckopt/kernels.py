@@ -265,6 +265,8 @@ class VMLoops:
 
     def poses(self, columns):
         n = len(columns[0])
+        if n == 0:                       # CasADi has no map over no items
+            return np.empty((0, 4)), np.empty((0, 4)), np.empty(0)
         out = self.kernel.map(n)(*(ca.DM(np.asarray(c, dtype=float)).T for c in columns))
         return np.array(out[0]).reshape(n, 4), np.array(out[1]).reshape(n, 4), np.array(out[2]).ravel()
 

@@ -95,6 +95,9 @@ def test_compiled_and_vm_kernels__agree(mech):
     for loops in (kernels.VMLoops(kernels._pose_kernel(mech.gravity)), kernels.pose_loops(mech)):
         worst = loops.grid(np.cos(ts), np.sin(ts), pp_bad, sc)[3]
         assert np.isnan(worst[2]) and np.isfinite(np.delete(worst, 2)).all()
+        # an empty axis is no pose, in C and in CasADi's VM (which has no map over none)
+        T, l, r, worst = loops.grid(np.cos(ts[:0]), np.sin(ts[:0]), pp, sc)
+        assert T.shape == (len(pp), 0, 4) and r.shape == (len(pp), 0) and (worst == 0).all()
     # Per-pose inputs (design's path): the same poses as rows, the radii varying per pose.
     TS, TP = np.meshgrid(ts, tp)
     k = np.repeat(np.arange(len(tp)), len(ts))
