@@ -23,10 +23,14 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 `design.spring_index_bounds`. The active set is found by the exchange method: after each solve the
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
-the NLP. The cable-cable distance is checked there, not constrained: on the paper's layout the
-cables stay > 4 cm apart (41.7 mm at a = b = 30 mm), and a design they fail is reported failed. The min-max is the check grid's maximum (design.py adds a continuous
-local search between its poses for the radii alone; here the continuous maximum is higher by a
-few 1e-6 relative). Ties -- the tensions see the spring only through F2 and beta, so a family of
+the NLP. The cable-cable distance is a semi-infinite constraint too: where the check grid finds
+two cables closer than `limits.cable_diameter`, its closest pose joins the set with the closest
+points' parameters (s, t) of every pair, and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
+CABLE_ALLOWANCE there, the points fixed. At fixed points the distance is an upper bound of the
+segments' (smooth in the design, where the closest points' clamps and the parallel cables of the
+straight spine are not), tight to second order in the design's step, so the rounds converge as
+the poses' do. The min-max is the continuous maximum (design.py's local search between the
+check grid's poses; here higher than the grid's by a few 1e-6 relative). Ties -- the tensions see the spring only through F2 and beta, so a family of
 springs is equally good -- are broken by the least wire volume (TIE_BREAK).
 """
 from __future__ import annotations
@@ -64,6 +68,13 @@ TIE_BREAK = 1e-6
 #: spine's limits at every point (built once with this many slots).
 CAPACITY = 24
 SPINE_SLOTS = 6
+#: Poses at which the NLP holds the cable-cable distance (rows at the check's closest points).
+CABLE_SLOTS = 6
+#: Asked for on top of limits.cable_diameter (m): the rows hold the distance at fixed closest
+#: points, which overestimates the segments' distance at the next design by second-order terms.
+CABLE_ALLOWANCE = 1e-6
+#: The pairs (i, j), i < j, of the paper's four cables.
+PAIRS = tuple(zip(*np.triu_indices(4, 1)))
 #: The NLPs run in CasADi's VM: compiling them (gcc on a large generated Hessian) took over 10
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
@@ -161,7 +172,7 @@ def _spine_limits(mech, q, K, l0, h0, beta0, d, r, s0, F1, M, a, b):
     """The limits at one pose as constraint rows g >= 0 (m, Pa / scale, m): clearance at the
     points, stress and coil gap on both sides, in the limits.py definitions (module docstring)."""
     sp, lim = mech.spring, mech.limits
-    theta_s, theta_p, t0 = q[0], q[1], q[2]
+    theta_s, t0 = q[0], q[2]
     F2 = K * (l0 - t0)
     beta = beta0 * t0 / l0
     t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
@@ -171,11 +182,10 @@ def _spine_limits(mech, q, K, l0, h0, beta0, d, r, s0, F1, M, a, b):
     e_s, _, _ = geometry.bending_frame(theta_s)
     pts = ca.vertcat(e_s[0] * s, e_s[1] * s, t)                        # 3 x S+1
     rows = []
-    arms = geometry.rotation(theta_s, theta_p) @ (b * geometry.DIRECTIONS)
-    top = arms + ca.repmat(s0 * e_s + ca.vertcat(0, 0, t0), 1, 4)
+    base, top = _cable_ends(q, s0, a, b)
     need = r + d / 2 + lim.clearance + CLEARANCE_ALLOWANCE
     for i in range(4):
-        A = a * ca.DM(geometry.DIRECTIONS[:, i])
+        A = base[:, i]
         AB = top[:, i] - A
         rel = pts - ca.repmat(A, 1, SAMPLES + 1)
         u = ca.fmin(ca.fmax((AB.T @ rel) / ca.dot(AB, AB), 0), 1)
@@ -191,6 +201,27 @@ def _spine_limits(mech, q, K, l0, h0, beta0, d, r, s0, F1, M, a, b):
         coil = h0 * (lam - r * sign * moment / beta0) - d
         rows.append((coil - STRESS_ALLOWANCE * h0).T / h0)
     return ca.vertcat(*rows)
+
+
+def _cable_ends(q, s0, a, b):
+    """Base and platform anchors (3 x 4 each) of the paper's layout at the pose q = (theta_s,
+    theta_p, t0, ...) with the offset s0 (the platform's origin s0 e_s + t0 e_z, no twist)."""
+    e_s, _, _ = geometry.bending_frame(q[0])
+    arms = geometry.rotation(q[0], q[1]) @ (b * geometry.DIRECTIONS)
+    return a * ca.DM(geometry.DIRECTIONS), arms + ca.repmat(s0 * e_s + ca.vertcat(0, 0, q[2]), 1, 4)
+
+
+def _cable_pair(mech, q, s0, a, b, pair, st):
+    """The cable-cable distance of one pair at one pose as a row >= 0: the squared distance between
+    P_i(s) and P_j(t), st = (s, t) the closest points' parameters the check grid found, less
+    (cable_diameter + CABLE_ALLOWANCE)^2, over the config's a^2; pair (one-hot over PAIRS) picks
+    (i, j)."""
+    base, top = _cable_ends(q, s0, a, b)
+    i, j = (ca.DM(np.eye(4)[list(v)].T) @ pair for v in zip(*PAIRS))      # one-hot over the cables
+    P = base @ i + st[0] * (top - base) @ i
+    Q = base @ j + st[1] * (top - base) @ j
+    need = mech.limits.cable_diameter + CABLE_ALLOWANCE
+    return (ca.sumsqr(P - Q) - need ** 2) / mech.base_radius ** 2
 
 
 def _wire_volume(v):
@@ -227,7 +258,9 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str):
     """SX Functions of one pose, mapped over the NLP's poses: `node` (x, q = (theta_s, theta_p,
     weight), u) -> (objective term, epigraph rows <= 0); `slot` (x, q = (theta_s, theta_p, on),
     z) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium;
-    `spine` (x, q) -> rows >= 0: the spine's limits at every point; `glob` (x): pose-free limits."""
+    `spine` (x, q) -> rows >= 0: the spine's limits at every point; `pairs` (x, q = (theta_s,
+    theta_p, on, pair[6] one-hot, s, t)) -> row >= 0: a pair's distance at its closest points
+    (s, t); `glob` (x): pose-free limits."""
     nv = len(sp_.free)
     x = ca.SX.sym("x", nv)
     q = ca.SX.sym("q", 3)
@@ -254,27 +287,34 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str):
     spine = ca.Function("spine", [x, q], [on * _spine_limits(mech, qq, K, l0, h0, beta0, v["wire_diameter"],
                                                              v["coil_radius"], s0, F1, M, v["base_radius"],
                                                              v["platform_radius"])])
+    qc = ca.SX.sym("qc", 5 + len(PAIRS))
+    qq_c, (_, s0_c, _, _, _) = _tensions(mech, v, consts, qc[0], qc[1])
+    pairs = ca.Function("pairs", [x, qc], [qc[2] * _cable_pair(mech, qq_c, s0_c, v["base_radius"], v["platform_radius"],
+                                                               qc[3:3 + len(PAIRS)], qc[3 + len(PAIRS):])])
     # Pose-free limits: the buckling margin, the spring index, a compressed spring.
     crit = 4 * math.pi ** 2 * beta0 / (l0 * v["t0"])
     # Scaled by the config's compression, not F2 itself (whose zero at l0 = t0 would blow up the row).
     glob = ca.Function("glob", [x], [ca.vertcat((crit - lim.buckling_margin * F2) / F2_ref,
                                                  2 * v["coil_radius"] / v["wire_diameter"], (l0 - v["t0"]) / l0,
                                                  (F2 - mech.min_compression) / F2_ref)])
-    return node, slot, spine, glob
+    return node, slot, spine, glob, pairs
 
 
 @functools.lru_cache(maxsize=8)
 def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: int, n_con: int,
-             n_spine: int) -> _Problem:
+             n_spine: int, n_cable: int) -> _Problem:
     """The co-design NLP. x = (scaled free variables, levels): z (min-max) or u_k >= T_ik per
     objective node (average of T_max). p = (theta_s, theta_p, weight) of the n_obj objective
     nodes, then (theta_s, theta_p, on) of the n_con constraint slots, where the tension limits
     and (min-max) the epigraph hold, then of the n_spine slots where the spine's limits hold at
     every point (a row per point makes them costly: they hold only where the check grid finds a
-    spine limit at its worst); a slot with on = 0 is switched off."""
-    node, slot, spine, glob = _slot_functions(mech, sp_, objective, measure)
+    spine limit at its worst), then (theta_s, theta_p, on, pair[6], s, t) of the n_cable slots of
+    the cable-cable distance; a slot with on = 0 is switched off."""
+    node, slot, spine, glob, pairs = _slot_functions(mech, sp_, objective, measure)
     x = ca.MX.sym("x", len(sp_.free))
-    P = ca.MX.sym("p", 3 * (n_obj + n_con + n_spine))
+    n_pose = 3 * (n_obj + n_con + n_spine)
+    n_qc = pairs.size1_in(1)
+    P = ca.MX.sym("p", n_pose + n_qc * n_cable)
     n_levels = 1 if objective == "minmax" else (n_obj if measure == "max" else 0)
     z = ca.MX.sym("z", n_levels)
     g, lbg, ubg = [], [], []
@@ -293,8 +333,11 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
         if measure == "max":
             add(rows, -np.inf, 0.0)
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T
-    qsp = ca.reshape(P[3 * (n_obj + n_con):], n_spine, 3).T
+    qsp = ca.reshape(P[3 * (n_obj + n_con):n_pose], n_spine, 3).T
     add(spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp), 0.0, np.inf)
+    if n_cable:
+        qca = ca.reshape(P[n_pose:], n_qc, n_cable)
+        add(pairs.map(n_cable)(ca.repmat(x, 1, n_cable), qca), 0.0, np.inf)
     zc = ca.repmat(z if objective == "minmax" else ca.MX(0), 1, n_con)
     up, low = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc)
     if up.numel():
@@ -309,7 +352,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     v, _ = _design_expressions(mech, sp_, x)
     f = f + TIE_BREAK * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
-    name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}"
+    name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
     solver = nlp_solver(name, nlp, "ipopt", _IPOPT, jit=JIT)
     warm = nlp_variant(solver, name + "_warm", {**_IPOPT, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels)
@@ -419,16 +462,20 @@ def _spine_worst(sols, active):
     return new, failing
 
 
-def _cable_distance_verdict(mech, sols, status, message):
-    """The cable-cable distance is checked on the grid, not constrained (module docstring): a
-    design whose cables come closer than limits.cable_diameter is reported as failed, not returned."""
-    bad = sols.margins.fails["cable_distance"]
-    if not bad.any():
-        return status, message
-    least = float(np.nanmin(sols.margins.cable_distance)) + mech.limits.cable_diameter
-    return "failed", (f"the cables come {least * 1e3:.4g} mm apart at {int(bad.sum())} of {bad.size} check poses, "
-                      f"less than limits.cable_diameter = {mech.limits.cable_diameter * 1e3:g} mm: the co-design "
-                      "checks the cable-cable distance but does not constrain it")
+def _cable_worst(at: Mechanism, sols):
+    """Where the check grid's cables come closer than limits.cable_diameter: the closest pair at
+    its closest pose with the closest points, (theta_s, theta_p, pair[6] one-hot, s, t), for a
+    cable slot ([] where none). One pair a slot: the layout's symmetric pairs would add equal rows
+    (their multipliers are not unique, and IPOPT's grow without bound)."""
+    m = sols.margins
+    if not m.fails["cable_distance"].any():
+        return []
+    k = int(np.nanargmin(m.cable_distance))
+    base, top = limits.anchors(at, sols, limits.tip_wrench(sols)[2])
+    i, j = (np.array(v) for v in zip(*PAIRS))
+    dist, s, t = limits.segment_closest(base[k, i], top[k, i], base[k, j], top[k, j])
+    c = int(np.argmin(dist))
+    return [(*_pose(sols, k), *np.eye(len(PAIRS))[c], s[c], t[c])]
 
 
 def _binding(mech, sp_, values, sols, tol=1e-6):
@@ -442,6 +489,8 @@ def _binding(mech, sp_, values, sols, tol=1e-6):
             out.append(name)
     if sp.max_shear_stress is not None and np.nanmin(m.shear_stress) <= 2 * STRESS_ALLOWANCE * sp.max_shear_stress:
         out.append("shear_stress")
+    if mech.limits.cable_diameter and np.nanmin(m.cable_distance) <= 2 * CABLE_ALLOWANCE:
+        out.append("cable_distance")
     if np.nanmin(m.buckling) <= tol * mech.limits.buckling_margin:
         out.append("buckling")
     F2 = sp.rate * (sp.free_length - values["t0"])
@@ -492,7 +541,9 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         qs = qp = weights = np.zeros(0)
     else:
         qs, qp, weights = quadrature(mech, 16, 16)
-    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS)
+    n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
+    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable)
+    cable_active = []
     iterations, rounds, status, message = 0, 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     x = np.concatenate([x0, levels])
@@ -505,12 +556,17 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     def slots(poses, n):
         pad = poses + [poses[0] if poses else (0.0, 0.0)] * (n - len(poses))
         return np.concatenate([[s for s, _ in pad], [t for _, t in pad], [1.0] * len(poses) + [0.0] * (n - len(poses))])
+
+    def cable_slots(n):
+        on = [(s, t, 1.0, *st) for s, t, *st in cable_active]
+        return np.array(on + [(0.0,) * (5 + len(PAIRS))] * (n - len(on))).ravel()
     for rounds in range(1, max_rounds + 1):
-        if len(active) > CAPACITY or len(spine_active) > SPINE_SLOTS:
-            status, message = "failed", (f"the active set outgrew the NLP's {CAPACITY} tension and {SPINE_SLOTS} "
-                                         "spine-limit poses")
+        if len(active) > CAPACITY or len(spine_active) > SPINE_SLOTS or len(cable_active) > n_cable:
+            status, message = "failed", (f"the active set outgrew the NLP's {CAPACITY} tension, {SPINE_SLOTS} "
+                                         f"spine-limit and {n_cable} cable-distance poses")
             break
-        p = np.concatenate([qs, qp, weights, slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS)])
+        p = np.concatenate([qs, qp, weights, slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS),
+                            cable_slots(n_cable)])
         free = np.full(prob.n_levels, np.inf)
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
@@ -528,7 +584,9 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         values = sp_.values(x[:len(x0)] * scale)
         value = float(sol["f"]) - TIE_BREAK * _wire_volume(values) / _wire_volume(start_values(mech))
         if status not in ("solved", "acceptable"):
-            message = f"IPOPT: {status} in round {rounds}"
+            message = f"IPOPT: {status} in round {rounds}" + (
+                f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
+                f"at {len(cable_active)} poses)" if cable_active else "")
             break
         at, sols, meas, grid_value = _check(mech, sp_, values, objective, measure)
         new = _worst_poses(mech, sols, meas, objective, active, value)
@@ -539,16 +597,16 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
             if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
                 new.append(continuous[1:])
         new_spine, failing = _spine_worst(sols, spine_active)
-        if not new and not failing:
+        new_cable = _cable_worst(at, sols)
+        if not new and not failing and not new_cable:
             message = ("the check grid and the continuous search agree with the NLP" if objective == "minmax"
                        else "the check grid agrees with the NLP")
             break
         active.extend(new)
         spine_active.extend(new_spine if failing else [])
+        cable_active.extend(new_cable)
     else:
         status, message = "failed", f"the exchange method did not settle in {max_rounds} rounds"
-    if status in ("solved", "acceptable"):
-        status, message = _cable_distance_verdict(mech, sols, status, message)
     from .design import limits_at
     at = mechanism_of(mech, values, sp_.spring_free)
     K, l0, h0, beta0, C0 = spring_constants(at.spring, values, False)

@@ -122,7 +122,13 @@ class Poses:
 
 
 def segment_distance(P0, P1, Q0, Q1):
-    """Least distance between segments P0P1 and Q0Q1 (arrays ... x 3, broadcast), m.
+    """Least distance between segments P0P1 and Q0Q1 (arrays ... x 3, broadcast), m."""
+    return segment_closest(P0, P1, Q0, Q1)[0]
+
+
+def segment_closest(P0, P1, Q0, Q1):
+    """(distance, s, t): the least distance between segments P0P1 and Q0Q1 (arrays ... x 3,
+    broadcast) and the closest points' parameters, P0 + s (P1 - P0) and Q0 + t (Q1 - Q0).
 
     The clamped closest-point method (Ericson, Real-Time Collision Detection, sec. 5.1.9).
     """
@@ -139,7 +145,7 @@ def segment_distance(P0, P1, Q0, Q1):
         s = np.where(t < 0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1, np.clip((b - c) / a, 0.0, 1.0), s))
     t = np.clip(t, 0.0, 1.0)
     gap = P0 + d1 * s[..., None] - Q0 - d2 * t[..., None]
-    return np.sqrt(np.einsum("...i,...i", gap, gap))
+    return np.sqrt(np.einsum("...i,...i", gap, gap)), s, t
 
 
 def point_segment_distance(P, A, B):
