@@ -119,6 +119,27 @@ def _lean_agree(tol):
     return agree
 
 
+def _every_field_extra(mech, ts, tp, t0, reps):
+    """linear_grid's time with every per-pose field read (statics' grid lays theta_s, theta_p, s0,
+    F1, M, the spine residual and the lengths out on first use), in the same interleaved protocol,
+    against the lean baseline: what a caller who reads them all waits for."""
+    def read_all():
+        sols = solve_grid(mech, ts, tp, t0)
+        return [getattr(sols, name) for name in ("theta_s", "theta_p", "s0", "F1", "M", "spine_residual", "lengths")]
+
+    def extra(ours, theirs):
+        full, lean = [], []
+        for _ in range(reps):
+            full.append(_timed(read_all)[0])
+            baselines.linear_grid(mech, ts, tp, t0)
+            lean.append(_timed(lambda: baselines.linear_tensions(mech, ts, tp, t0))[0])
+        f, le = statistics.median(full), statistics.median(lean)
+        return ({"every_field_s": f, "every_field_lean_ratio": le / f},
+                f"with every per-pose field read as well (lengths, theta_s, theta_p, s0, F1, M, spine residual) "
+                f"{f * 1e3:.2f} ms, lean ratio {le / f:.2f}x", True)
+    return extra
+
+
 def _poses_agree(tol):
     """General workloads: every pose solved, balanced to 1e-9 N, tensions as the baseline's (NaN
     where its solver failed, which fails the check)."""
@@ -260,11 +281,13 @@ def workloads(mech: Mechanism, quick: bool = False, n_cases: int | None = None) 
     n_sweep = (2 if quick else SWEEP_CASES) if n_cases is None else n_cases
     cases = sweep_cases(mech, n_sweep)
     return [
-        Workload("linear_grid", f"{ns}x{np_} grid, linear model (SPEC 4 grid, prototype; lean baseline: "
-                 "the tensions only, closed form, no residual)",
+        Workload("linear_grid", f"{ns}x{np_} grid, linear model (SPEC 4 grid, prototype: tensions, residual and "
+                 "verdict of every pose, the per-pose lengths and row numbers laid out on first use; lean "
+                 "baseline: the tensions only, closed form, no residual)",
                  lambda: solve_grid(mech, ts, tp, t0),
                  lambda: baselines.linear_grid(mech, ts, tp, t0), _grid_agree(1e-9), reps, ">= 2x",
-                 lambda: baselines.linear_tensions(mech, ts, tp, t0), _lean_agree(1e-9), ">= 2x"),
+                 lambda: baselines.linear_tensions(mech, ts, tp, t0), _lean_agree(1e-9), ">= 2x",
+                 extra=_every_field_extra(mech, ts, tp, t0, reps)),
         Workload("elastica_grid", f"{ns}x{np_} grid, elastica (baseline: solve_ivp shooting + fsolve per theta_p)",
                  lambda: solve_grid(mech, ts, tp, t0, model="elastica"),
                  lambda: baselines.elastica_grid(mech, ts, tp, t0), _grid_agree(1e-6), reps, ">= 200x"),
@@ -385,8 +408,8 @@ def markdown(timings: list[Timing], info: dict, quick: bool) -> str:
         lines += [f"* **{t.name}** ({t.what}; {t.reps} reps): {t.detail}."]
     lines += ["", "## Where neckopt's time goes", "",
               "cProfile of one neckopt run per workload, share of the run's self time (compiled code counts "
-              "where Python calls it). `kernels.py:grid` is the compiled pose loop (tensions, lengths, "
-              "six-component residual of every pose); `kernels.py:__call__` the compiled in-plane solves "
+              "where Python calls it). `kernels.py:grid` is the compiled pose loop (tensions and "
+              "six-component residual of every pose; the lengths where they are asked for); `kernels.py:__call__` the compiled in-plane solves "
               "(closed form or the elastica's Newton, once per distinct bend) or, in tri_grid and hex_minnorm_grid, "
               "the compiled Newton of the general model over every pose (distribution.py); `Function_call` a CasADi "
               "NLP solver (IPOPT or the SQP with its compiled derivatives); `_finish` and `solve_grid` the "

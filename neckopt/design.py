@@ -143,7 +143,7 @@ def grid_tensions(mech: Mechanism, model: str, ts1, tp1, a: float, b: float) -> 
     n = len(tp1)
     keys = np.column_stack([tp1, np.full(n, mech.t0), np.full(n, m), np.full(n, h), np.full(n, a), np.full(n, b)])
     sol = _inplane(mech, model, keys)
-    T = kernels.grid(mech, ts1, tp1, sol, mech.t0, m, h, a, b)[0]
+    T = kernels.grid(mech, ts1, tp1, sol, mech.t0, m, h, a, b, lengths=False)[0]
     return T.reshape(-1, 4)
 
 

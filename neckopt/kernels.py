@@ -85,6 +85,13 @@ def _compiled(kind: str, f: ca.Function, loops: str, parallel_min: int, function
 _PTR = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 
+class _OptionalPtr:
+    """A _PTR argument that may be None (NULL: CasADi's generated code skips a NULL output)."""
+    @classmethod
+    def from_param(cls, v):
+        return None if v is None else _PTR.from_param(v)
+
+
 def physics(mech: Mechanism) -> Mechanism:
     """The part of a config the kernels depend on (spring, gravity, t0, collocation); the rest
     (name, radii, payload, limits, bounds) set to fixed values, so variants share compiled code."""
@@ -140,7 +147,7 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
     for (k = 0; k < ns; ++k) {
       long long n = j * ns + k;
       arg[0] = cs + k; arg[1] = ss + k;
-      res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
+      res[0] = T + 4 * n; res[1] = l ? l + 4 * n : 0; res[2] = r + n;
       KERNEL(arg, res, iw, w, 0);
       w_j = row_worst(w_j, T + 4 * n, r[n]);
     }
@@ -171,23 +178,19 @@ void neckopt_grid_quarter(long long nq, long long np, const double* cs, const do
       long long n = 4 * j * nq + k;
       if (mirror && 2 * k > nq) {
         long long src = 4 * j * nq + (nq - k);
-        for (i = 0; i < 4; ++i) {
-          T[4 * n + i] = T[4 * src + 3 - i];
-          l[4 * n + i] = l[4 * src + 3 - i];
-        }
+        for (i = 0; i < 4; ++i) T[4 * n + i] = T[4 * src + 3 - i];
+        if (l) for (i = 0; i < 4; ++i) l[4 * n + i] = l[4 * src + 3 - i];
         r[n] = r[src];
       } else {
         arg[0] = cs + k; arg[1] = ss + k;
-        res[0] = T + 4 * n; res[1] = l + 4 * n; res[2] = r + n;
+        res[0] = T + 4 * n; res[1] = l ? l + 4 * n : 0; res[2] = r + n;
         KERNEL(arg, res, iw, w, 0);
         w_j = row_worst(w_j, T + 4 * n, r[n]);
       }
       for (t = 1; t < 4; ++t) {
         long long m = n + t * nq;
-        for (i = 0; i < 4; ++i) {
-          T[4 * m + (i + t) % 4] = T[4 * n + i];
-          l[4 * m + (i + t) % 4] = l[4 * n + i];
-        }
+        for (i = 0; i < 4; ++i) T[4 * m + (i + t) % 4] = T[4 * n + i];
+        if (l) for (i = 0; i < 4; ++i) l[4 * m + (i + t) % 4] = l[4 * n + i];
         r[m] = r[n];
       }
     }
@@ -216,18 +219,20 @@ class PoseLoops:
 
     def __init__(self, kernel: ca.Function):
         self.lib = _compiled("pose", kernel, _POSE_LOOPS, 4096, {
-            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 8,
-            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 8 + [ctypes.c_longlong],
+            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 5 + [_OptionalPtr] + [_PTR] * 2,
+            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 5 + [_OptionalPtr]
+            + [_PTR] * 2 + [ctypes.c_longlong],
             "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4})
 
-    def grid(self, cs, ss, pp, sc, symmetry: int = 0):
+    def grid(self, cs, ss, pp, sc, symmetry: int = 0, lengths: bool = True):
         """symmetry (see grid_symmetry): 1, the 4 nq angles of cs, ss are closed under the quarter
         turn (only their first nq are evaluated); 2, also under the mirror of the first quarter.
 
-        Returns T, l (NP, NS, 4), r (NP, NS) and each theta_p row's worst: its largest r, NaN
-        where a residual or a tension of the row is not finite."""
+        Returns T, l (NP, NS, 4; None without `lengths`), r (NP, NS) and each theta_p row's worst:
+        its largest r, NaN where a residual or a tension of the row is not finite."""
         ns, np_ = len(cs), len(pp)
-        T, l, r, worst = np.empty((np_, ns, 4)), np.empty((np_, ns, 4)), np.empty((np_, ns)), np.empty(np_)
+        T, r, worst = np.empty((np_, ns, 4)), np.empty((np_, ns)), np.empty(np_)
+        l = np.empty((np_, ns, 4)) if lengths else None
         args = [np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)]
         if symmetry:
             self.lib.neckopt_grid_quarter(ns // 4, np_, *args, T, l, r, worst, int(symmetry == 2))
@@ -253,7 +258,7 @@ class VMLoops:
     def __init__(self, kernel: ca.Function):
         self.kernel = kernel
 
-    def grid(self, cs, ss, pp, sc, symmetry: int = 0):
+    def grid(self, cs, ss, pp, sc, symmetry: int = 0, lengths: bool = True):
         ns, np_ = len(cs), len(pp)
         cols = [np.tile(cs, np_), np.tile(ss, np_)] + [np.repeat(pp[:, i], ns) for i in range(8)] + \
             [np.full(ns * np_, v) for v in sc]
@@ -261,7 +266,7 @@ class VMLoops:
         T, l, r = T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
         finite = np.isfinite(r).all(axis=1) & np.isfinite(T).all(axis=(1, 2))
         worst = np.where(finite, r.max(axis=1, initial=0.0), np.nan)
-        return T, l, r, worst
+        return T, l if lengths else None, r, worst
 
     def poses(self, columns):
         n = len(columns[0])
@@ -407,15 +412,16 @@ def inplane(mech: Mechanism, spine: str, keys: np.ndarray) -> np.ndarray:
 
 
 def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndarray,
-         t0: float, m: float, h: float, a: float | None = None, b: float | None = None):
-    """T, l (NP, NS, 4), residual (NP, NS) and each row's worst (PoseLoops.grid) from in-plane
-    solutions sol (NP x >= 5)."""
+         t0: float, m: float, h: float, a: float | None = None, b: float | None = None, lengths: bool = True):
+    """T, l (NP, NS, 4; None without `lengths`), residual (NP, NS) and each row's worst
+    (PoseLoops.grid) from in-plane solutions sol (NP x >= 5)."""
     a = mech.base_radius if a is None else a
     b = mech.platform_radius if b is None else b
     pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])
     F2 = spring.compression_load(mech.spring, t0)
     T, l, r, worst = pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp,
-                                           np.array([t0, m, h, a, b, F2], dtype=float), grid_symmetry(theta_s))
+                                           np.array([t0, m, h, a, b, F2], dtype=float), grid_symmetry(theta_s),
+                                           lengths)
     # The residual's max abs skips NaN (CasADi's fmax): a row whose in-plane numbers are not
     # finite has no worst residual either.
     worst[~np.isfinite(pp).all(axis=1)] = np.nan

@@ -330,6 +330,9 @@ def margins(mech: Mechanism, sols) -> Margins:
 
 def _margins(mech: Mechanism, sols) -> Margins:
     sp, lim = mech.spring, mech.limits
+    scales = (sp.coil_radius, sp.coil_radius, sp.max_shear_stress or 1.0, sp.pitch, 1.0)
+    if not len(sols):                  # CasADi has no map over no poses
+        return Margins(*[np.zeros(0)] * 6, scales)
     ok = np.asarray(sols.success)
     F, M, p = wrench = tip_wrench(sols)
     r, tan, lam = centreline(mech, sols, wrench)
@@ -355,8 +358,6 @@ def _margins(mech: Mechanism, sols) -> Margins:
         buck = np.where(F2 > 0, crit / F2 - lim.buckling_margin, np.inf)
     stress_margin = (np.full_like(tau, np.nan) if sp.max_shear_stress is None else sp.max_shear_stress - tau)
     nan = lambda v: np.where(ok, v, np.nan)
-    scales = (mech.spring.coil_radius, mech.spring.coil_radius,
-              sp.max_shear_stress or 1.0, sp.pitch, 1.0)
     return Margins(nan(clearance), nan(pair), nan(stress_margin), nan(gap), nan(buck), nan(tau), scales)
 
 

@@ -177,3 +177,58 @@ class Solutions:
 
     def __iter__(self):
         return (self[i] for i in range(len(self)))
+
+
+class GridSolutions(Solutions):
+    """Solutions of a tensor grid theta_s x theta_p (theta_s fastest) whose poses were judged per
+    theta_p row: theta_s, the row numbers (theta_p, s0, F1, M, spine_residual) and the lengths are
+    laid out per pose on first use, and are then the same arrays a Solutions holds.
+
+    A grid's caller (a workspace, a design's check) mostly reads the tensions and the verdicts;
+    laying out seven more per-pose arrays up front costs more than the grid's kernel: fresh
+    memory is page-faulted in (~2.3 us a page on the benchmark's VM), 0.29 MB a field at 36,000
+    poses. `GridSolutions(...)` with every field (dataclasses.replace) is an eager one.
+    """
+
+    @classmethod
+    def of_rows(cls, theta_s: np.ndarray, rows: np.ndarray, lengths, **fields) -> "GridSolutions":
+        """rows (NP x 5): theta_p, s0, F1, M, spine_residual per theta_p; lengths: a callable
+        returning the K x N lengths (picklable: a functools.partial of a module function)."""
+        obj = cls.__new__(cls)
+        for name, value in {**fields, "_theta_s1": theta_s, "_rows": rows, "_lengths": lengths}.items():
+            object.__setattr__(obj, name, value)
+        return obj
+
+    def __len__(self) -> int:
+        return len(self.tensions)
+
+    def _per_pose(self, column: int) -> np.ndarray:
+        return np.repeat(self._rows[:, column], len(self._theta_s1))
+
+    @functools.cached_property
+    def theta_s(self) -> np.ndarray:
+        return np.tile(self._theta_s1, len(self._rows))
+
+    @functools.cached_property
+    def theta_p(self) -> np.ndarray:
+        return self._per_pose(0)
+
+    @functools.cached_property
+    def s0(self) -> np.ndarray:
+        return self._per_pose(1)
+
+    @functools.cached_property
+    def F1(self) -> np.ndarray:
+        return self._per_pose(2)
+
+    @functools.cached_property
+    def M(self) -> np.ndarray:
+        return self._per_pose(3)
+
+    @functools.cached_property
+    def spine_residual(self) -> np.ndarray:
+        return self._per_pose(4)
+
+    @functools.cached_property
+    def lengths(self) -> np.ndarray:
+        return self._lengths()

@@ -22,7 +22,7 @@ from . import kernels, spring
 from .config import InputError, Mechanism
 from .model import build_elastica, build_model
 from .problem import square_problem
-from .result import STATUSES, Solution, Solutions
+from .result import STATUSES, GridSolutions, Solution, Solutions
 
 MODELS = ("linear", "elastica", "rod")
 METHODS = {"linear": ("closed-form", "ipopt"), "elastica": ("ipopt", "newton"), "rod": ("newton",)}
@@ -249,16 +249,25 @@ def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, mo
     check_payload(mech, np.array([m]), np.array([h]))
     keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
     sol, status_p = _inplane_keys(mech, model, keys)
-    return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, *kernels.grid(mech, ts1, tp1, sol, t0, m, h))
+    T, _, residual, worst = kernels.grid(mech, ts1, tp1, sol, t0, m, h, lengths=False)
+    return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, residual, worst)
 
 
-def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual, worst) -> Solutions:
-    """_finish for the tensor grid: T, l, residual (NP, NS, ...) per pose, the rest per theta_p
+def _grid_lengths(mech, ts1, tp1, sol, t0, m, h, dead_p) -> np.ndarray:
+    """A grid's lengths (K x 4; NaN on the dead theta_p rows): the grid's kernel run again, so
+    the same numbers as its tensions and residual came with."""
+    l = kernels.grid(mech, ts1, tp1, sol, t0, m, h)[1].reshape(-1, 4)
+    return np.where(np.repeat(dead_p, len(ts1))[:, None], np.nan, l) if dead_p.any() else l
+
+
+def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, residual, worst) -> Solutions:
+    """_finish for the tensor grid: T, residual (NP, NS, ...) per pose, the rest per theta_p
     (worst: each row's largest residual, NaN where a number of the row is not finite).
 
     Where every pose balances within the base tolerance (the usual case) the verdicts are those of
     the theta_p rows (buckling, branch and in-plane status do not depend on theta_s), taken once
-    per row; otherwise every pose is judged (the per-pose tolerance and messages of _finish).
+    per row, and the result is a GridSolutions (its row numbers and lengths laid out per pose on
+    first use); otherwise every pose is judged (the per-pose tolerance and messages of _finish).
     What a grid shares is not copied per pose: t0, m, h, F2 and the iterations are read-only views.
     """
     ns, np_ = len(ts1), len(tp1)
@@ -266,22 +275,33 @@ def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, l, residual,
     per_p = (lambda v: np.repeat(v, ns))      # noqa: E731  (the in-plane numbers belong to theta_p)
     shared = (lambda v, dtype=float: np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))  # noqa: E731
     method = BATCH_METHOD[model]
-    # theta_p and the in-plane numbers per pose in one block (one allocation, not five)
-    rows = np.repeat(np.stack([tp1, sol[:, 0], sol[:, 1], sol[:, 2], sol[:, 6]]), ns, axis=1)
-    poses = dict(ts=np.tile(ts1, np_), tp=rows[0], t0s=shared(t0), ms=shared(m), hs=shared(h))
-    numbers = dict(s0=rows[1], F1=rows[2], M=rows[3], T=T.reshape(n, 4),
-                   l=l.reshape(n, 4), spine_residual=rows[4], residual=residual.ravel())
     # only the messages of poses the in-plane solve lost quote its residual
     lost = not (status_p == CODE["solved"]).all()
     tol = RESIDUAL_RTOL * float(_load_scale(mech, t0, m))
     if n == 0 or not (worst <= tol).all():
-        return _finish(mech, model, method, **poses, **numbers, status=per_p(status_p), iterations=shared(0, int),
-                       messages=(), inplane_residual=per_p(sol[:, 5]) if lost else None)
+        l = _grid_lengths(mech, ts1, tp1, sol, t0, m, h, np.zeros(np_, dtype=bool))
+        return _finish(mech, model, method, np.tile(ts1, np_), per_p(tp1), shared(t0), shared(m), shared(h),
+                       s0=per_p(sol[:, 0]), F1=per_p(sol[:, 1]), M=per_p(sol[:, 2]), T=T.reshape(n, 4), l=l,
+                       spine_residual=per_p(sol[:, 6]), residual=residual.ravel(), status=per_p(status_p),
+                       iterations=shared(0, int), messages=(), inplane_residual=per_p(sol[:, 5]) if lost else None)
     code_p, messages_p = _verdicts(mech, model, tp1, np.full(np_, t0), np.full(np_, m), sol[:, 0], T[:, 0],
                                    worst, status_p, sol[:, 6], (), sol[:, 5] if lost else None)
     messages = () if not any(messages_p) else tuple(np.repeat(np.array(messages_p, dtype=object), ns))
-    return _assemble(mech, model, method, **poses, **numbers, code=per_p(code_p), iterations=shared(0, int),
-                     messages=messages)
+    dead = code_p > CODE["acceptable"]
+    rows = np.column_stack([tp1, sol[:, 0], sol[:, 1], sol[:, 2], sol[:, 6]])
+    rows[dead, 1:4] = np.nan                       # _assemble's NaN numbers of poses not a success
+    T = T.reshape(n, 4)
+    if dead.any():
+        T = np.where(per_p(dead)[:, None], np.nan, T)
+    status = _STATUS_NAMES[code_p]
+    status = np.broadcast_to(status[:1], (n,)) if (code_p == code_p[0]).all() else per_p(status)
+    F2 = float(spring.compression_load(mech.spring, t0))
+    return GridSolutions.of_rows(
+        ts1, rows, functools.partial(_grid_lengths, mech, ts1, tp1, sol, t0, m, h, dead),
+        model=model, method=method, limits=mech.limits, t0=shared(t0), mass=shared(m), com_height=shared(h),
+        F2=shared(F2), tensions=T, residual=residual.ravel(), status=status, iterations=shared(0, int),
+        messages=messages, s_perp=None, twist=None, F_perp=None, M_perp=None, M_z=None, distribution="planar",
+        mechanism=mech)
 
 
 def _load_scale(mech, t0, mass):

@@ -272,6 +272,36 @@ def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
         assert len(empty) == 0 and empty.tensions.shape == (0, 4)
 
 
+def test_grid_solutions__lazy_fields_are_the_per_pose_numbers_and_behave_as_fields(mech):
+    # A grid judged per theta_p row lays theta_s, the row numbers and the lengths out per pose on
+    # first use (result.GridSolutions): they must be the per-pose path's numbers, pose by pose,
+    # computed once, and survive pickling (before first use) and dataclasses.replace.
+    import dataclasses
+    import pickle
+    from neckopt.result import GridSolutions
+    from neckopt.statics import solve_grid
+    ts, tp = np.radians(np.arange(0, 360, 15.0)), np.radians([0.0, 5.0, 12.0, 20.0])
+    TP, TS = np.meshgrid(tp, ts, indexing="ij")
+    soft = mech.replace(spring=dataclasses.replace(mech.spring, rate=2e5))       # buckled rows: NaN numbers
+    for m, status in ((mech, "solved"), (soft, "buckled")):
+        grid = solve_grid(m, ts, tp)
+        fresh = pickle.loads(pickle.dumps(solve_grid(m, ts, tp)))
+        each = solve_poses(m, TS.ravel(), TP.ravel())
+        assert isinstance(grid, GridSolutions) and len(grid) == len(fresh) == TS.size
+        assert set(grid.status) == {status} and list(grid.status) == list(each.status)
+        for g in (grid, fresh):
+            np.testing.assert_array_equal(g.theta_s, TS.ravel())
+            np.testing.assert_array_equal(g.theta_p, TP.ravel())
+            for name in ("s0", "F1", "M", "spine_residual", "tensions", "lengths"):
+                np.testing.assert_allclose(getattr(g, name), getattr(each, name), rtol=1e-12, atol=1e-15,
+                                           err_msg=name)
+        assert grid.lengths is grid.lengths and grid.s0 is grid.s0                  # laid out once
+    eager = dataclasses.replace(grid, residual=grid.residual + 1.0)
+    assert "_rows" not in vars(eager)
+    np.testing.assert_array_equal(eager.lengths, grid.lengths)
+    np.testing.assert_array_equal(eager.residual, grid.residual + 1.0)
+
+
 def test_model_by_substitution__bit_identical_to_building_it_with_the_spring(mech):
     # build_model substitutes the spring's numbers into one symbolic model; the closed form
     # built with the numbers directly (what build_model did before) must give the same bits.
