@@ -22,8 +22,9 @@ from .result import Solutions
 from .statics import solve_poses
 
 MODELS = ("linear", "elastica", "rod")
-#: The quantities compared with the rod, and the thresholds of the verdict (relative).
-QUANTITIES = ("F2", "s0", "F1", "M", "T1", "T2", "T3", "T4")
+#: The spine's quantities compared with the rod (with each cable's tension, T1 ... TN: `quantities`),
+#: and the thresholds of the verdict (relative).
+SPINE_QUANTITIES = ("F2", "s0", "F1", "M")
 THRESHOLDS = (0.01, 0.05, 0.10)
 #: The files of results/spines/.
 FILES = ("report.md", "comparison.csv", "spines.png")
@@ -53,6 +54,11 @@ class SpineComparison:
 
     def solutions(self, model: str) -> Solutions:
         return getattr(self, model)
+
+    @property
+    def quantities(self) -> tuple[str, ...]:
+        """F2, s0, F1, M and T1 ... TN for the layout's N cables."""
+        return SPINE_QUANTITIES + tuple(f"T{i + 1}" for i in range(self.mech.n_cables))
 
     def value(self, model: str, name: str) -> np.ndarray:
         sol = self.solutions(model)
@@ -143,7 +149,7 @@ def compare(mech: Mechanism, theta_s: float, theta_p, t0: float | None = None,
 def gaps(c: SpineComparison, model: str) -> dict[str, np.ndarray]:
     """|x_model / x_rod - 1| per quantity and bend (NaN where either is unsolved)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        return {q: np.abs(c.value(model, q) / c.value("rod", q) - 1) for q in QUANTITIES}
+        return {q: np.abs(c.value(model, q) / c.value("rod", q) - 1) for q in c.quantities}
 
 
 def departures(c: SpineComparison, model: str) -> list[tuple[float, float | None, str]]:
@@ -154,7 +160,7 @@ def departures(c: SpineComparison, model: str) -> list[tuple[float, float | None
     for thr in THRESHOLDS:
         first = None
         for j in range(len(c.theta_p)):
-            over = [q for q in QUANTITIES if g[q][j] > thr]
+            over = [q for q in c.quantities if g[q][j] > thr]
             if over:
                 first = (math.degrees(c.theta_p[j]), ", ".join(over))
                 break
@@ -166,8 +172,8 @@ def _f(v: float, fmt: str) -> str:
     return "—" if not np.isfinite(v) else format(v, fmt)
 
 
-CSV_HEADER = ("theta_p_deg", "model", "status", "F2", "s0", "F1", "M", "T1", "T2", "T3", "T4",
-              "centreline_length")
+def csv_header(c: SpineComparison) -> tuple[str, ...]:
+    return ("theta_p_deg", "model", "status", *c.quantities, "centreline_length")
 
 
 def _rows(c: SpineComparison) -> list[list]:
@@ -177,7 +183,7 @@ def _rows(c: SpineComparison) -> list[list]:
             sol = c.solutions(model)
             length = {"linear": c.linear_length[j], "elastica": c.elastica_length[j]}.get(model, math.nan)
             rows.append([math.degrees(tp), model, str(sol.status[j])]
-                        + [c.value(model, q)[j] for q in QUANTITIES] + [length])
+                        + [c.value(model, q)[j] for q in c.quantities] + [length])
     return rows
 
 
@@ -190,14 +196,14 @@ def _refined_rows(c: SpineComparison) -> list[list]:
 
 
 def csv_text(c: SpineComparison) -> str:
-    lines = [",".join(CSV_HEADER)]
+    lines = [",".join(csv_header(c))]
     for r in _rows(c) + _refined_rows(c):
         lines.append(",".join([f"{r[0]:.6g}", r[1], r[2]] + [repr(float(v)) for v in r[3:]]))
     return "\n".join(lines) + "\n"
 
 
 def figure(c: SpineComparison) -> bytes:
-    """F2 and the four tensions against theta_p, one line style per model."""
+    """F2 and the tensions against theta_p, one line style per model."""
     from .figures import _figure, _png      # matplotlib loads only when a figure is drawn
     fig = _figure(figsize=(10, 4.2))
     ax_f, ax_t = fig.subplots(1, 2)
@@ -205,7 +211,7 @@ def figure(c: SpineComparison) -> bytes:
     styles = {"linear": "--", "elastica": ":", "rod": "-"}
     for model in MODELS:
         ax_f.plot(deg, c.value(model, "F2"), styles[model], marker=".", label=model)
-        for i in range(4):
+        for i in range(c.mech.n_cables):
             ax_t.plot(deg, c.value(model, f"T{i + 1}"), styles[model], color=f"C{i}",
                       label=f"T{i + 1} {model}" if model == "rod" else None)
     ax_f.axhline(0, color="0.6", lw=0.8)
@@ -219,16 +225,30 @@ def figure(c: SpineComparison) -> bytes:
     return _png(fig)
 
 
+def _sign_changes(c: SpineComparison) -> str:
+    """Where the rod's quantities change sign between neighbouring bends, as text ('' if nowhere)."""
+    deg = np.degrees(c.theta_p)
+    out = []
+    for q in c.quantities:
+        v = c.value("rod", q)
+        for j in np.flatnonzero(v[:-1] * v[1:] < 0):
+            out.append(f"{q} between {deg[j]:g}° and {deg[j + 1]:g}°")
+    return ", ".join(out)
+
+
 def report_text(c: SpineComparison) -> str:
     mech = c.mech
     deg = np.degrees(c.theta_p)
-    rows = [[f"{r[0]:g}", r[1], r[2]] + [_f(v, ".4f") for v in r[3:11]] + [_f(r[11], ".5f")] for r in _rows(c)]
+    nq = len(c.quantities)
+    rows = [[f"{r[0]:g}", r[1], r[2]] + [_f(v, ".4f") for v in r[3:3 + nq]] + [_f(r[3 + nq], ".5f")]
+            for r in _rows(c)]
+    units = ["F2 [N]", "s0 [m]", "F1 [N]", "M [N m]"] + [f"{q} [N]" for q in c.quantities[len(SPINE_QUANTITIES):]]
     g_lin, g_el = gaps(c, "linear"), gaps(c, "elastica")
     gap_rows = []
     for j in range(len(deg)):
         cells = []
         for g in (g_lin, g_el):
-            worst = max(QUANTITIES, key=lambda q: -1 if not np.isfinite(g[q][j]) else g[q][j])
+            worst = max(c.quantities, key=lambda q: -1 if not np.isfinite(g[q][j]) else g[q][j])
             cells += ["—" if not np.isfinite(g[worst][j]) else f"{100 * g[worst][j]:.2f} % ({worst})"]
         gap_rows.append([f"{deg[j]:g}", *cells, _f(c.rod.F2[j], ".3f")])
     verdict = []
@@ -246,11 +266,11 @@ def report_text(c: SpineComparison) -> str:
                          f"{(sol.messages[lost[0]] if sol.messages else '') or sol.status[lost[0]]}).")
     el_note = "\n".join(f"- {n}" for n in notes) if notes else "Every model solves at every bend."
     if c.refined is not None:
-        fine = [[f"{r[0]:g}", r[2]] + [_f(v, ".4f") for v in r[3:11]] + [_f(r[11], ".5f")] for r in _refined_rows(c)]
+        fine = [[f"{r[0]:g}", r[2]] + [_f(v, ".4f") for v in r[3:3 + nq]] + [_f(r[3 + nq], ".5f")]
+                for r in _refined_rows(c)]
         el_note += "\n\n" + "\n".join([
             f"The same bends with `elastica.nodes` = {c.refine_nodes} (not part of the verdict above):", "",
-            markdown_table(["θp [deg]", "status", "F2 [N]", "s0 [m]", "F1 [N]", "M [N m]", "T1 [N]", "T2 [N]",
-                            "T3 [N]", "T4 [N]", "L [m]"], fine)])
+            markdown_table(["θp [deg]", "status", *units, "L [m]"], fine)])
     oop_rows = [[f"{math.degrees(tp):g}", f"{sl:.4e}", f"{sr:.4e}", f"{sl / sr:.3f}", f"{wl:.4e}", f"{wr:.4e}",
                  f"{wl / wr:.3f}"] for tp, sl, sr, wl, wr in c.out_of_plane]
     return "\n".join([
@@ -263,17 +283,16 @@ def report_text(c: SpineComparison) -> str:
         "`L` is the centreline's arc length over [0, t0] (graph form, from the model's own profile; "
         f"free length l0 = {mech.spring.free_length:g} m); the rod's free arc length is l0 by construction.", "",
         "## Verdict", "",
-        "First bend at which some compared quantity (F2, s0, F1, M, T1–T4) differs from the rod's by more "
+        f"First bend at which some compared quantity (F2, s0, F1, M, T1–T{mech.n_cables}) differs from the rod's by more "
         "than 1 %, 5 %, 10 % (relative to the rod's value):", "",
         *verdict, "",
         el_note, "",
         "## Largest relative difference from the rod", "",
         markdown_table(["θp [deg]", "linear", "elastica", "rod F2 [N]"], gap_rows), "",
-        "Near a zero of the rod's value (cable 2 near 33°, F2 near 58°) the relative difference of that "
-        "quantity is large by construction.", "",
+        "Near a zero of the rod's value the relative difference of that quantity is large by construction"
+        + (f" (the rod's {_sign_changes(c)})." if _sign_changes(c) else "."), "",
         "## All models", "",
-        markdown_table(["θp [deg]", "model", "status", "F2 [N]", "s0 [m]", "F1 [N]", "M [N m]", "T1 [N]",
-                        "T2 [N]", "T3 [N]", "T4 [N]", "L [m]"], rows), "",
+        markdown_table(["θp [deg]", "model", "status", *units, "L [m]"], rows), "",
         "## Out-of-plane motion: the same mechanism with three cables at 90°, 210°, 330°", "",
         "The paper's layout under `planar` has s⊥ = ψ = 0 in every model, so the linear model's "
         "out-of-plane offset and twist are checked on the three-cable variant (same spring, radii, "

@@ -723,12 +723,13 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
     """The general inverse statics of K poses (arrays of K): a Solutions with method 'newton'.
 
     A pose is `solved` when Newton (or the NLP with the limits) converged and the six balance
-    components hold to RESIDUAL_RTOL (F2 + m g); `buckled` (linear spine) past the critical
-    compression; `failed`, with the reason, otherwise. Unsolved poses carry NaN.
+    components hold to RESIDUAL_RTOL (F2 + m g); `buckled` (linear spine, elastica) past the
+    critical compression, `singular` just below it (statics.near_buckling; a solved pose within
+    1 % of it says so); `failed`, with the reason, otherwise. Unsolved poses carry NaN.
     """
     from .result import Solutions
-    from .statics import (RESIDUAL_RTOL, SPINE_RTOL, STATUS_DTYPE, collocation_message, on_branch,
-                          s0_branch_message)
+    from .statics import (ILL_CONDITIONED, RESIDUAL_RTOL, SPINE_RTOL, STATUS_DTYPE, collocation_message,
+                          near_buckling, near_buckling_message, on_branch, s0_branch_message)
     n = len(ts)
     a, b = mech.base_radius, mech.platform_radius
     q = np.column_stack([ts, tp, t0s, ms, hs, np.full(n, a), np.full(n, b)])
@@ -739,9 +740,10 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
     status = np.full(n, "solved", dtype=STATUS_DTYPE)
     with np.errstate(invalid="ignore"):
         bad = ~ok | ~(residual <= RESIDUAL_RTOL * scale)
+    newton_failed = bad & np.array([not m for m in messages], dtype=bool)     # no other reason given
     for k in np.flatnonzero(bad):
         status[k] = "failed"
-        if not messages[k]:
+        if newton_failed[k]:
             messages[k] = (f"Newton did not converge, also continued in theta_p from the straight spine "
                            f"(scaled equations {rows.equations[k]:.3g}, balance residual {residual[k]:.3g})")
     if spine in ("linear", "elastica"):
@@ -749,6 +751,16 @@ def solve(mech: Mechanism, spine: str, distribution: str, ts, tp, t0s, ms, hs):
         for k in np.flatnonzero(x >= 2 * math.pi):
             status[k] = "buckled"
             messages[k] = f"the compression exceeds the critical load (x = {x[k]:.4g} >= 2 pi)"
+        # As statics._verdicts on the paper's layout: the column's loads grow like 1 / delta, so
+        # just below the critical load a solved pose, or one whose Newton or balance misses its
+        # tolerance (the ill-conditioning's symptom), is singular; a distribution that failed for
+        # another reason (its limits, its NLP) keeps its verdict. The pose's own message, if any,
+        # follows the word on buckling.
+        near, warn = near_buckling(x)
+        for k in np.flatnonzero((near & ((status == "solved") | newton_failed)) | (warn & (status == "solved"))):
+            word = near_buckling_message(x[k]) + (f": {ILL_CONDITIONED}" if near[k] else "")
+            messages[k] = word + (f"; {messages[k]}" if messages[k] else "")
+            status[k] = "singular" if near[k] else status[k]
     if spine == "elastica":
         # As on the paper's layout (statics._verdicts): a collocation that does not resolve (18)
         # between its nodes is not a solution of (18), and s0 >= 0 for theta_p > 0.

@@ -179,6 +179,11 @@ class Solutions:
         return (self[i] for i in range(len(self)))
 
 
+def _row_field(column: int) -> functools.cached_property:
+    """A GridSolutions field laid out per pose from its theta_p rows on first use."""
+    return functools.cached_property(lambda self: np.repeat(self._rows[:, column], len(self._theta_s1)))
+
+
 class GridSolutions(Solutions):
     """Solutions of a tensor grid theta_s x theta_p (theta_s fastest) whose poses were judged per
     theta_p row: theta_s, the row numbers (theta_p, s0, F1, M, spine_residual) and the lengths are
@@ -202,32 +207,11 @@ class GridSolutions(Solutions):
     def __len__(self) -> int:
         return len(self.tensions)
 
-    def _per_pose(self, column: int) -> np.ndarray:
-        return np.repeat(self._rows[:, column], len(self._theta_s1))
-
     @functools.cached_property
     def theta_s(self) -> np.ndarray:
         return np.tile(self._theta_s1, len(self._rows))
 
-    @functools.cached_property
-    def theta_p(self) -> np.ndarray:
-        return self._per_pose(0)
-
-    @functools.cached_property
-    def s0(self) -> np.ndarray:
-        return self._per_pose(1)
-
-    @functools.cached_property
-    def F1(self) -> np.ndarray:
-        return self._per_pose(2)
-
-    @functools.cached_property
-    def M(self) -> np.ndarray:
-        return self._per_pose(3)
-
-    @functools.cached_property
-    def spine_residual(self) -> np.ndarray:
-        return self._per_pose(4)
+    theta_p, s0, F1, M, spine_residual = (_row_field(c) for c in range(5))
 
     @functools.cached_property
     def lengths(self) -> np.ndarray:

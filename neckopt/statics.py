@@ -411,9 +411,8 @@ def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual,
     same = bool(len(t0s) and (t0s == t0s[0]).all() and (ms == ms[0]).all())
     t0_eval, m_eval = (t0s[:1], ms[:1]) if same else (t0s, ms)
     x = np.asarray(spring.buckling_parameter(mech.spring, t0_eval), dtype=float)
-    delta = 1 - x / (2 * math.pi)
-    code = np.where(delta <= 0, CODE["buckled"], code)
-    near = (delta > 0) & (delta < BUCKLING_DELTA_MIN)
+    code = np.where(x >= 2 * math.pi, CODE["buckled"], code)
+    near, warn_near = near_buckling(x)
     code[near & (code <= CODE["acceptable"])] = CODE["singular"]
     tol = RESIDUAL_RTOL * _load_scale(mech, t0_eval, m_eval)
     bad_numbers = ~np.isfinite(residual)
@@ -438,8 +437,7 @@ def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual,
     with np.errstate(invalid="ignore"):
         off_branch = ~on_branch(s0, tp, t0s) & np.isfinite(np.asarray(s0, dtype=float)) & (code <= CODE["acceptable"])
     code[off_branch] = CODE["no_equilibrium"] if model == "linear" else CODE["failed"]
-    with np.errstate(divide="ignore"):
-        warn = (code <= CODE["acceptable"]) & ((2 * math.pi / x) ** 2 - 1 < BUCKLING_WARN_MARGIN)
+    warn = (code <= CODE["acceptable"]) & warn_near
     messages = _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol,
                          spine_residual, inplane_residual, x, unbalanced, unresolved, off_branch, warn)
     return code, messages
@@ -463,6 +461,24 @@ def _assemble(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, resi
     return Solutions(model, method, mech.limits, ts, tp, t0s, ms, hs, s0, F1, F2, M, T, l,
                      residual, np.asarray(spine_residual, dtype=float), status,
                      np.asarray(iterations, dtype=int), tuple(messages), mechanism=mech)
+
+
+#: Why a pose within BUCKLING_DELTA_MIN of the critical load is `singular`.
+ILL_CONDITIONED = "the end conditions (21)-(22) are too ill-conditioned for the numbers to hold"
+
+
+def near_buckling_message(x: float) -> str:
+    """What a pose near the critical load says (x = sqrt(F2 / beta) t0)."""
+    return f"near the buckling limit (x = {x:.9g}, critical load margin F2_cr / F2 = {(2 * math.pi / x) ** 2:.9g})"
+
+
+def near_buckling(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(singular, warn) per pose from x = sqrt(F2 / beta) t0: below the critical load by less than
+    BUCKLING_DELTA_MIN (relative in x: the linear spine's loads grow like 1 / delta, and rounding
+    with them), and within BUCKLING_WARN_MARGIN of it (F2_cr / F2 - 1)."""
+    delta = 1 - x / (2 * math.pi)
+    with np.errstate(divide="ignore"):
+        return (delta > 0) & (delta < BUCKLING_DELTA_MIN), (2 * math.pi / x) ** 2 - 1 < BUCKLING_WARN_MARGIN
 
 
 def collocation_message(spine_residual: float, F2t0: float, nodes: int) -> str:
@@ -491,14 +507,13 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
         return collocation_message(float(spine_residual[k]), F2t0, mech.elastica_nodes)
     for k in explain:
         xk, t0k = float(at(x, k)), float(t0s[k])
-        margin = (2 * math.pi / xk) ** 2
-        near = f"near the buckling limit (x = {xk:.9g}, critical load margin F2_cr / F2 = {margin:.9g})"
+        near = near_buckling_message(xk)
         c = code[k]
         if c == CODE["buckled"]:
             why = (f"x = sqrt(F2 / beta) t0 = {xk:.9g} >= 2 pi: F2 = {float(spring.compression_load(mech.spring, t0k)):.6g}"
                    f" N reaches the critical load {spring.critical_load(mech.spring, t0k):.6g} N")
         elif c == CODE["singular"] and not unbalanced[k]:
-            why = f"{near}: the end conditions (21)-(22) are too ill-conditioned for the numbers to hold"
+            why = f"{near}: {ILL_CONDITIONED}"
         elif c == CODE["singular"]:
             why = (f"balance residual {residual[k]:.3g} > {float(at(tol, k)):.3g} "
                    f"(RESIDUAL_RTOL x max(F2 + m g, max |T_i|))") + (f", {near}" if warn[k] else "")

@@ -9,6 +9,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PROTOTYPE = ROOT / "configs" / "gao2012.yaml"
 
 
+def near_critical(mech, excess):
+    """mech with its rigidity `excess` (relative) above the one that buckles it at t0."""
+    import dataclasses
+    from neckopt import spring
+    critical = spring.buckling_parameter(mech.spring, mech.t0) ** 2 * mech.spring.beta0 / (4 * math.pi ** 2)
+    return mech.replace(spring=dataclasses.replace(mech.spring, flexural_rigidity=critical * (1 + excess)))
+
+
 def run(capsys, *argv):
     """main(argv) as the command line runs it: (exit code, stdout, stderr)."""
     from neckopt.cli import main

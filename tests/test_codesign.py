@@ -114,6 +114,32 @@ def test_no_feasible_neighbour_is_better(mech, optimum):
     assert tried >= 10
 
 
+@pytest.mark.parametrize("measure", ["max", "sum"])
+def test_average_codesign__the_quadrature_of_the_production_solve__and_a_scan_finds_no_better(mech, measure):
+    """The min-average co-design with the wire diameter free (the radii held at the config's): its
+    value is the 16 x 16 quadrature of the production solve at the design, the design meets every
+    limit, and a scan of the wire diameter by the production evaluation finds no better feasible one."""
+    from neckopt.design import measure_of, quadrature
+    a, b = mech.base_radius, mech.platform_radius
+    one = mech.replace(spring_bounds=(("wire_diameter", 0.0030, 0.0045),), base_radius_bounds=(a, a),
+                       platform_radius_bounds=(b, b))
+    res = codesign.codesign(one, "average", measure)
+    assert res.success, res.message
+    qs, qp, w = quadrature(one, 16, 16)
+
+    def average(di):
+        v = {**codesign.start_values(one), "wire_diameter": float(di)}
+        at = codesign.mechanism_of(one, v, True)
+        return float(measure_of(statics.solve_poses(at, qs, qp).tensions, measure) @ w), _evaluate(one, v)[1]
+    value, ok = average(res.variables["wire_diameter"])
+    assert ok and value == pytest.approx(res.value, rel=1e-9)
+    d = np.linspace(0.0030, 0.0045, 31)
+    scan = np.array([v if ok else np.inf for v, ok in map(average, d)])
+    k = int(np.argmin(scan))
+    assert np.isfinite(scan[k]) and res.value <= scan[k] * (1 + 1e-9)
+    assert abs(res.variables["wire_diameter"] - d[k]) <= (d[1] - d[0]) * 1.01
+
+
 def test_anchors_only_matches_the_radii_design(mech):
     """With the config's spring the co-design is design.py's min-max over (a, b): two codes agree
     (both take the maximum over the check grid's 46 x 40 poses refined by the local search between

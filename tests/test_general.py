@@ -9,7 +9,7 @@ import pytest
 
 import neckopt
 import reference_general as ref
-from conftest import DEG, ROOT
+from conftest import DEG, ROOT, near_critical
 from neckopt.api import run_study
 from neckopt.config import Payload
 
@@ -148,6 +148,32 @@ def test_hex60_rod__large_bends_towards_a_cable__stay_on_the_physical_branch():
     expected = ref.solve_rod_minnorm(layout, spring, pose(90, 75), payload, tension_min=-np.inf, guess=guess)
     assert expected["success"]
     assert_matches(sols[3], expected, 1e-5, 75)
+
+
+def test_near_the_critical_load__singular_or_warned_as_on_the_paper_path(paper, tri):
+    # The general linear spine carries the paper's column in each base plane: its loads grow like
+    # 1 / delta near the critical load as the paper path's do (statics.near_buckling). Just below
+    # it a pose is singular, within 1 % it is solved with a word on it -- on three cables and on
+    # the paper's layout under min-norm, with the paper path's own messages there. (Within 1 % the
+    # linear column's offset exceeds t0 at most bends: such poses are off the general path's
+    # physical branch, so the solved case is the one pose below where it is not.)
+    for excess, status, ts, tp in ((1e-7, "singular", [0.0, 35.0, 100.0], [10.0, 20.0, 5.0]),
+                                   (1e-3, "solved", [35.0], [20.0])):
+        ts, tp = np.radians(ts), np.radians(tp)
+        planar = neckopt.solve_poses(near_critical(paper[0], excess), ts, tp)
+        general = neckopt.solve_poses(near_critical(paper[0], excess), ts, tp, distribution="min-norm")
+        three = neckopt.solve_poses(near_critical(tri[0], excess), ts, tp)
+        for s in (planar, general, three):
+            assert list(s.status) == [status] * len(ts), (s.status, s.messages)
+            assert all(m.startswith("near the buckling limit (x = ") for m in s.messages)
+            assert np.isnan(s.tensions).all() == (status == "singular")
+        assert all(g.startswith(m) for g, m in zip(general.messages, planar.messages))   # + Newton's word
+    assert np.nanmax(three.residual) <= 1e-9 * np.nanmax(np.abs(three.tensions))
+    # A pose's own message (here: no distribution keeps T >= 200 N) stays behind the warning.
+    strict = near_critical(paper[0], 1e-3).replace(limits=dataclasses.replace(paper[0].limits, tension_min=200.0))
+    one = neckopt.solve(strict, 1.0, 20 * DEG, distribution="min-norm")
+    assert one.status == "solved" and one.message.startswith("near the buckling limit")
+    assert "no tension distribution within the limits" in one.message
 
 
 def test_continuation__from_the_straight_spine_at_theta_p_zero(tri):
@@ -337,6 +363,24 @@ def test_spine_study__writes_report_and_csv__small_angle_set(tmp_path):
         if row["model"] != "rod":
             # A graph whose slope runs from 0 to tan(theta_p) is longer than t0, shorter than t0 / cos.
             assert T0 < float(row["centreline_length"]) < T0 / math.cos(tp)
+
+
+def test_spine_study__six_cables__a_column_per_cable(tmp_path):
+    # The study's quantities are the layout's: T1 ... T6 on hex60 (it used to write T1 ... T4 alone).
+    path = tmp_path / "spines.yaml"
+    path.write_text(f"problem: spines\nconfig: {ROOT / 'configs' / 'hex60.yaml'}\noutput: out\nsettings:\n"
+                    "  theta_s_deg: 20\n  theta_p_max_deg: 10\n  steps: 2\n  t0: 0.085\n")
+    run_study(path, quiet=True)
+    lines = (tmp_path / "out" / "comparison.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[3:-1] == ["F2", "s0", "F1", "M"] + [f"T{i}" for i in range(1, 7)] and len(lines) == 7
+    hexa = neckopt.load_config(ROOT / "configs" / "hex60.yaml")
+    for row in (dict(zip(header, ln.split(","))) for ln in lines[1:]):
+        sol = neckopt.solve(hexa, 20 * DEG, float(row["theta_p_deg"]) * DEG, model=row["model"],
+                            distribution="planar", method="newton" if row["model"] == "elastica" else None)
+        np.testing.assert_allclose([float(row[f"T{i}"]) for i in range(1, 7)], sol.tensions, rtol=1e-12)
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "T1–T6" in report and "| T6 [N] | L [m] |" in report
 
 
 def test_spine_study__bad_setting_refused__before_computing(tmp_path):

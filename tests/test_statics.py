@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import near_critical
 from neckopt import solve, solve_poses
 from neckopt.model import build_model
 
@@ -145,18 +146,10 @@ def test_far_outside_the_workspace__no_garbage_is_returned(mech):
     assert fine.status == "solved" and fine.s0 > 0 and fine.spine_residual <= 1e-6
 
 
-def _near_critical(mech, excess):
-    """The prototype with its rigidity `excess` (relative) above the one that buckles it at t0."""
-    from neckopt import spring
-    critical = spring.buckling_parameter(mech.spring, mech.t0) ** 2 * mech.spring.beta0 / (4 * math.pi ** 2)
-    return mech.replace(spring=mech.spring.__class__(**{**mech.spring.__dict__,
-                                                        "flexural_rigidity": critical * (1 + excess)}))
-
-
 def test_near_buckling_limit__ill_conditioned_poses_are_singular_with_a_message(mech):
     # 1 - x/(2 pi) = 5e-8: the closed form gives tensions of ~1e7 N, which a change of the
     # rigidity far below its printed digits would flip; not "solved".
-    s = solve(_near_critical(mech, 1e-7), 0.35, 20 * DEG)
+    s = solve(near_critical(mech, 1e-7), 0.35, 20 * DEG)
     assert s.status == "singular" and math.isnan(s.tensions[0])
     assert "near the buckling limit (x = 6.28318" in s.message and "critical load margin" in s.message
 
@@ -166,7 +159,7 @@ def test_near_buckling_limit__huge_tensions_never_solved_without_comment(mech):
     from neckopt import spring
     ts = _directions()[::4]
     for k in range(1, 13):
-        near = _near_critical(mech, 10.0 ** -k)
+        near = near_critical(mech, 10.0 ** -k)
         delta = 1 - spring.buckling_parameter(near.spring, near.t0) / (2 * math.pi)
         for method in ("closed-form", "ipopt"):
             sols = solve_poses(near, ts, 20 * DEG, method=method)
@@ -178,7 +171,7 @@ def test_near_buckling_limit__huge_tensions_never_solved_without_comment(mech):
             scale = np.maximum(sols.F2, np.abs(sols.tensions).max(axis=1))
             assert np.all(sols.residual[solved] <= RESIDUAL_RTOL * scale[solved])
     # and where they are solved by both methods, the huge tensions agree: they are the model's answer
-    near = _near_critical(mech, 1e-4)
+    near = near_critical(mech, 1e-4)
     cf, ip = (solve(near, 0.35, 20 * DEG, method=m) for m in ("closed-form", "ipopt"))
     assert cf.status == ip.status == "solved" and min(cf.tensions) < -1e3
     np.testing.assert_allclose(ip.tensions, cf.tensions, rtol=1e-6)
@@ -257,7 +250,7 @@ def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
     from neckopt.workspace import grid_angles
     ts = grid_angles(16, 1, 0.1)[0]
     cases = [(mech, np.radians([5, 20, 60, 80, 85]), {}), (mech, np.radians([10, 20]), {"mass": 50.0}),
-             (_near_critical(mech, 1e-7), np.radians([10, 20]), {}), (_near_critical(mech, 1e-3), np.radians([20]), {})]
+             (near_critical(mech, 1e-7), np.radians([10, 20]), {}), (near_critical(mech, 1e-3), np.radians([20]), {})]
     for m, tp, kw in cases:
         grid = solve_grid(m.replace(theta_p_max=math.radians(89)), ts, tp, **kw)
         TP, TS = np.meshgrid(tp, ts, indexing="ij")
