@@ -135,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time neckopt against plain numpy/scipy baselines")
     b.add_argument("config", nargs="?", default=None,
                    help="default: the prototype (configs/gao2012.yaml, shipped in the package)")
-    b.add_argument("--quick", action="store_true", help="a seconds-long smoke run (small workloads)")
+    b.add_argument("--quick", action="store_true", help="a smoke run on small workloads (~35 s with a warm compile cache)")
     b.add_argument("--json", action="store_true")
     b.add_argument("--out", help="write the markdown table (machine, profile) here; default: none")
 
@@ -369,14 +369,14 @@ def _cmd_design(args) -> int:
 
 def _cmd_codesign(args, mech) -> int:
     """`design` on a config whose `design:` bounds spring variables: the co-design (issue 14)."""
-    if args.model not in (None, "linear") or args.distribution not in (None, "planar"):
+    if args.model not in (None, "linear", "elastica") or args.distribution not in (None, "planar"):
         raise api.InputError(f"{args.config}: design.*_bounds of the spring: co-design runs on the linear "
-                             f"spine with the planar distribution (got --model {args.model}, "
+                             f"spine or the elastica with the planar distribution (got --model {args.model}, "
                              f"--distribution {args.distribution})")
     api.codesign_space(mech)
     if args.out:
         api.check_output_dir(args.out, ("codesign.json",))
-    res = api.codesign(mech, args.objective, args.measure)
+    res = api.codesign(mech, args.objective, args.measure, model=args.model or "linear")
     record = res.to_dict()
     if args.out:
         api.write_files(args.out, {"codesign.json": api.to_json(record)})

@@ -14,8 +14,10 @@ own n is l0 / h0 (5.21 coils at the prototype, whose formula rate 4144 N/m is 0.
 
 The objective is the paper's (T_sum or T_max; min-max over the workspace or its average over the
 same Gauss-Legendre quadrature as design.py) with the linear spine in closed form (model.closed_form,
-the spring's constants symbolic, so IPOPT has exact derivatives), on the paper's layout with the
-planar distribution. Every limit of neckopt/limits.py is a constraint at the poses in the active
+the spring's constants symbolic, so IPOPT has exact derivatives) or the elastica (each pose of the
+NLP a block of unknowns, the collocated (18) and the in-plane balance as its equations, the spring
+symbolic: _elastica_block; started from the linear co-design's optimum), on the paper's layout
+with the planar distribution. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at SAMPLES + 1 points of the centreline
 per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the curve between
 them); the Wahl-corrected stress and the gap between coils on both sides of the bend at the same
@@ -24,8 +26,8 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
 the NLP. The cable-cable distance is a semi-infinite constraint too: where the check grid finds
-two cables closer than `limits.cable_diameter`, its closest pose joins the set with the closest
-points' parameters (s, t) of every pair, and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
+two cables closer than `limits.cable_diameter`, the closest pair at its closest pose joins the
+set with the closest points' parameters (s, t), and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
 CABLE_ALLOWANCE there, the points fixed. At fixed points the distance is an upper bound of the
 segments' (smooth in the design, where the closest points' clamps and the parallel cables of the
 straight spine are not), tight to second order in the design's step, so the rounds converge as
@@ -79,6 +81,8 @@ PAIRS = tuple(zip(*np.triu_indices(4, 1)))
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
 OBJECTIVES = ("minmax", "average")
+#: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5).
+MODELS = ("linear", "elastica")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 _IPOPT = {"ipopt.tol": 1e-10, "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0,
@@ -155,8 +159,8 @@ def mechanism_of(mech: Mechanism, v: dict, spring_free: bool) -> Mechanism:
 
 @functools.lru_cache(maxsize=4)
 def _pose_function(gravity: float) -> ca.Function:
-    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, disc: (23)-(25) symbolic in the
-    spring, from model.parametric's closed form."""
+    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, S, delta, disc: (23)-(25) symbolic
+    in the spring, from model.parametric's closed form."""
     specs = model_mod.parametric(gravity)
     ins, (s0, F1, M, S, delta, disc), _, _ = specs["linear_inplane"]
     spring_syms = ins[len(model_mod.INPLANE):]
@@ -165,18 +169,78 @@ def _pose_function(gravity: float) -> ca.Function:
     pose = [theta_s, *ins[:len(model_mod.INPLANE)]]           # model.POSE's order
     T = ca.substitute(Tl, ca.vertcat(s0_, S_, delta_), ca.vertcat(s0, S, delta))
     return ca.Function("codesign_pose", [ca.vertcat(*pose), ca.vertcat(*spring_syms)],
-                       [T, s0, F1, M, disc], ["q", "spring"], ["T", "s0", "F1", "M", "disc"])
+                       [T, s0, F1, M, S, delta, disc], ["q", "spring"], ["T", "s0", "F1", "M", "S", "delta", "disc"])
 
 
-def _spine_limits(mech, q, K, l0, h0, beta0, d, r, s0, F1, M, a, b):
+@functools.lru_cache(maxsize=4)
+def _elastica_block(gravity: float, n: int, F0: float, L0: float) -> tuple[ca.Function, ca.Function]:
+    """The elastica's pose block, the spring symbolic: `block` (w, q[7], spring[3]) -> (equations,
+    T[1x4], s0, F1, M, s, s' at the SAMPLES + 1 points of [0, t0]) and `start` (q, spring) -> w.
+
+    w = zeta of model.build_elastica (s0, F1, M, S, delta and the profile at the n + 1 Chebyshev
+    nodes, z = scale * zeta with the config's F0 = K (l0 - t0) and L0 = t0): its square system,
+    the in-plane balance (model.parametric's) and (18) collocated (spring.elastica_residual), over
+    F0; the centreline by the nodes' interpolant; started from the linear closed form and its
+    profile (20), as the production solve is."""
+    scale = ca.DM([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
+    w, q, spr = ca.SX.sym("w", n + 6), ca.SX.sym("q", 7), ca.SX.sym("spring", 3)
+    z = w * scale
+    theta_s, theta_p, t0, m, h, a, b = (q[i] for i in range(7))
+    K, l0, beta0 = spr[0], spr[1], spr[2]
+    F2, beta = K * (l0 - t0), beta0 * t0 / l0
+    s0, F1, M, S, delta, nodes = z[0], z[1], z[2], z[3], z[4], z[5:]
+    planar = model_mod.parametric_function("inplane_equations", gravity)(
+        theta_p, t0, m, h, a, b, s0, F1, M, S, delta, K, l0, beta0)
+    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0,
+                     spring_model.elastica_residual(nodes, M, F1, s0, F2, beta, t0, theta_p, n)) / F0
+    T, _ = model_mod.parametric_function("tensions", gravity)(theta_s, theta_p, t0, s0, S, delta, a, b, K, l0, beta0)
+    L = spring_model.interpolation_matrix(n, np.linspace(0.0, 1.0, SAMPLES + 1))
+    shape = (ca.DM(L) @ nodes).T, (ca.DM(L @ spring_model.chebyshev_differentiation(n)) @ nodes).T / t0
+    block = ca.Function("codesign_elastica", [w, q, spr], [eqs, T, s0, F1, M, *shape])
+    _, s0_l, F1_l, M_l, S_l, delta_l, _ = _pose_function(gravity).call([q, spr])
+    profile = spring_model.linear_profile(ca.DM(spring_model.chebyshev_nodes(n)) * t0, M_l, F1_l, s0_l, F2, beta, t0)
+    start = ca.Function("codesign_elastica_start", [q, spr],
+                        [ca.vertcat(s0_l, F1_l, M_l, S_l, delta_l, profile) / scale])
+    return block, start
+
+
+def _elastica_args(mech: Mechanism) -> tuple:
+    return (mech.gravity, mech.elastica_nodes, float(spring_model.compression_load(mech.spring, mech.t0)), mech.t0)
+
+
+def block_size(mech: Mechanism, model: str) -> int:
+    """Unknowns of one pose's block in the NLP: none for the linear closed form, the elastica's zeta."""
+    return 0 if model == "linear" else mech.elastica_nodes + 6
+
+
+def _state(mech, model, v, consts, ts, tp, w):
+    """At the pose (theta_s, theta_p) of the design v: q, T (1 x 4), s0, F1, M, the centreline
+    (s, s') at the SAMPLES + 1 points of [0, t0], the block's equations in w (elastica; none for
+    the linear closed form) and the rows >= 0 of the closed form (a real root of (25); none for
+    the elastica)."""
+    K, l0, h0, beta0, _ = consts
+    m, h = mech.payload.nominal
+    t0 = v["t0"]
+    q = ca.vertcat(ts, tp, t0, m, h, v["base_radius"], v["platform_radius"])
+    spr = ca.vertcat(K, l0, beta0)
+    if model == "elastica":
+        eqs, T, s0, F1, M, s, ds = _elastica_block(*_elastica_args(mech))[0].call([w, q, spr])
+        return q, T, s0, F1, M, s, ds, eqs, ca.SX(0, 1)
+    T, s0, F1, M, _, _, disc = _pose_function(mech.gravity).call([q, spr])
+    t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
+    s, ds = spring_model.linear_shape(t, M, F1, s0, K * (l0 - t0), beta0 * t0 / l0, t0)
+    return q, T, s0, F1, M, s, ds, ca.SX(0, 1), disc
+
+
+def _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, a, b):
     """The limits at one pose as constraint rows g >= 0 (m, Pa / scale, m): clearance at the
-    points, stress and coil gap on both sides, in the limits.py definitions (module docstring)."""
+    points, stress and coil gap on both sides, in the limits.py definitions (module docstring);
+    s, ds: the centreline and its slope at the SAMPLES + 1 points of [0, t0]."""
     sp, lim = mech.spring, mech.limits
+    K, l0, h0, beta0, _ = consts
     theta_s, t0 = q[0], q[2]
     F2 = K * (l0 - t0)
-    beta = beta0 * t0 / l0
     t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
-    s, ds = spring_model.linear_shape(t, M, F1, s0, F2, beta, t0)
     moment = M + F2 * (s0 - s) + F1 * (t0 - t)
     axial = (F2 - F1 * ds) / ca.sqrt(1 + ds ** 2)
     e_s, _, _ = geometry.bending_frame(theta_s)
@@ -245,37 +309,32 @@ def _design_expressions(mech: Mechanism, sp_: Space, x):
     return v, spring_constants(mech.spring, v, sp_.spring_free)
 
 
-def _tensions(mech, v, consts, ts, tp):
-    """The pose q and (T (1 x 4), s0, F1, M, disc) at it for the design v (the closed form)."""
-    K, l0, h0, beta0, _ = consts
-    m, h = mech.payload.nominal
-    q = ca.vertcat(ts, tp, v["t0"], m, h, v["base_radius"], v["platform_radius"])
-    return q, _pose_function(mech.gravity).call([q, ca.vertcat(K, l0, beta0)])
-
-
 @functools.lru_cache(maxsize=8)
-def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str):
-    """SX Functions of one pose, mapped over the NLP's poses: `node` (x, q = (theta_s, theta_p,
-    weight), u) -> (objective term, epigraph rows <= 0); `slot` (x, q = (theta_s, theta_p, on),
-    z) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium;
-    `spine` (x, q) -> rows >= 0: the spine's limits at every point; `pairs` (x, q = (theta_s,
-    theta_p, on, pair[6] one-hot, s, t)) -> row >= 0: a pair's distance at its closest points
-    (s, t); `glob` (x): pose-free limits."""
+def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, model: str = "linear"):
+    """SX Functions of one pose, mapped over the NLP's poses, each with the pose's block w (the
+    elastica's unknowns, _state; empty for the linear closed form) as last input and its equations
+    (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
+    epigraph rows <= 0); `slot` (x, q = (theta_s, theta_p, on), z, w) -> (rows <= 0, rows >= 0):
+    the min-max epigraph, the tension limits, the equilibrium; `spine` (x, q, w) -> rows >= 0: the
+    spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair[6] one-hot, s, t),
+    w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
+    `init` (x, q) -> w: a block's start (the linear solution and profile)."""
     nv = len(sp_.free)
     x = ca.SX.sym("x", nv)
     q = ca.SX.sym("q", 3)
+    w = ca.SX.sym("w", block_size(mech, model))
     v, consts = _design_expressions(mech, sp_, x)
     K, l0, h0, beta0, _ = consts
     lim = mech.limits
     F2 = K * (l0 - v["t0"])
     F2_ref = mech.spring.rate * (mech.spring.free_length - mech.t0)
     u = ca.SX.sym("u")
-    qq, (T, s0, F1, M, disc) = _tensions(mech, v, consts, q[0], q[1])
+    qq, T, s0, F1, M, s, ds, eqs, disc = _state(mech, model, v, consts, q[0], q[1], w)
     measure_T = ca.sum2(T) if measure == "sum" else None
     if measure == "sum":
-        node = ca.Function("node", [x, q, u], [q[2] * measure_T, ca.DM.zeros(4, 1)])
+        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, ca.DM.zeros(4, 1), eqs])
     else:
-        node = ca.Function("node", [x, q, u], [q[2] * u, (T.T - u) / 10.0])
+        node = ca.Function("node", [x, q, u, w], [q[2] * u, (T.T - u) / 10.0, eqs])
     z = ca.SX.sym("z")
     upper = [((measure_T - z) if measure == "sum" else (T.T - z)) / 10.0] if objective == "minmax" else []
     if lim.tension_max is not None:
@@ -283,40 +342,48 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str):
     on = q[2]
     up = on * ca.vertcat(*upper) if upper else ca.SX(0, 1)
     lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2)
-    slot = ca.Function("slot", [x, q, z], [up, on * lower])
-    spine = ca.Function("spine", [x, q], [on * _spine_limits(mech, qq, K, l0, h0, beta0, v["wire_diameter"],
-                                                             v["coil_radius"], s0, F1, M, v["base_radius"],
-                                                             v["platform_radius"])])
+    slot = ca.Function("slot", [x, q, z, w], [up, on * lower, eqs])
+    spine = ca.Function("spine", [x, q, w], [on * _spine_limits(mech, qq, consts, v["wire_diameter"], v["coil_radius"],
+                                                                s0, F1, M, s, ds, v["base_radius"],
+                                                                v["platform_radius"]), eqs])
     qc = ca.SX.sym("qc", 5 + len(PAIRS))
-    qq_c, (_, s0_c, _, _, _) = _tensions(mech, v, consts, qc[0], qc[1])
-    pairs = ca.Function("pairs", [x, qc], [qc[2] * _cable_pair(mech, qq_c, s0_c, v["base_radius"], v["platform_radius"],
-                                                               qc[3:3 + len(PAIRS)], qc[3 + len(PAIRS):])])
+    qq_c, _, s0_c, _, _, _, _, eqs_c, _ = _state(mech, model, v, consts, qc[0], qc[1], w)
+    pairs = ca.Function("pairs", [x, qc, w], [qc[2] * _cable_pair(mech, qq_c, s0_c, v["base_radius"],
+                                                                  v["platform_radius"], qc[3:3 + len(PAIRS)],
+                                                                  qc[3 + len(PAIRS):]), eqs_c])
     # Pose-free limits: the buckling margin, the spring index, a compressed spring.
     crit = 4 * math.pi ** 2 * beta0 / (l0 * v["t0"])
     # Scaled by the config's compression, not F2 itself (whose zero at l0 = t0 would blow up the row).
     glob = ca.Function("glob", [x], [ca.vertcat((crit - lim.buckling_margin * F2) / F2_ref,
                                                  2 * v["coil_radius"] / v["wire_diameter"], (l0 - v["t0"]) / l0,
                                                  (F2 - mech.min_compression) / F2_ref)])
-    return node, slot, spine, glob, pairs
+    w0 = (_elastica_block(*_elastica_args(mech))[1].call([qq, ca.vertcat(K, l0, beta0)])[0]
+          if model == "elastica" else ca.SX(0, 1))
+    init = ca.Function("init", [x, q], [w0])
+    return node, slot, spine, glob, pairs, init
 
 
 @functools.lru_cache(maxsize=8)
 def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: int, n_con: int,
-             n_spine: int, n_cable: int) -> _Problem:
-    """The co-design NLP. x = (scaled free variables, levels): z (min-max) or u_k >= T_ik per
-    objective node (average of T_max). p = (theta_s, theta_p, weight) of the n_obj objective
-    nodes, then (theta_s, theta_p, on) of the n_con constraint slots, where the tension limits
-    and (min-max) the epigraph hold, then of the n_spine slots where the spine's limits hold at
-    every point (a row per point makes them costly: they hold only where the check grid finds a
-    spine limit at its worst), then (theta_s, theta_p, on, pair[6], s, t) of the n_cable slots of
-    the cable-cable distance; a slot with on = 0 is switched off."""
-    node, slot, spine, glob, pairs = _slot_functions(mech, sp_, objective, measure)
+             n_spine: int, n_cable: int, model: str = "linear") -> _Problem:
+    """The co-design NLP. x = (scaled free variables, levels, blocks): z (min-max) or u_k >= T_ik
+    per objective node (average of T_max), then each pose's block (the elastica's unknowns, held
+    to its equations; none on the linear spine), slot by slot in the order of p. p = (theta_s,
+    theta_p, weight) of the n_obj objective nodes, then (theta_s, theta_p, on) of the n_con
+    constraint slots, where the tension limits and (min-max) the epigraph hold, then of the n_spine
+    slots where the spine's limits hold at every point (a row per point makes them costly: they
+    hold only where the check grid finds a spine limit at its worst), then (theta_s, theta_p, on,
+    pair[6], s, t) of the n_cable slots of the cable-cable distance; a slot with on = 0 is
+    switched off (its block still solves its pose)."""
+    node, slot, spine, glob, pairs, _ = _slot_functions(mech, sp_, objective, measure, model)
+    nw = block_size(mech, model)
     x = ca.MX.sym("x", len(sp_.free))
     n_pose = 3 * (n_obj + n_con + n_spine)
     n_qc = pairs.size1_in(1)
     P = ca.MX.sym("p", n_pose + n_qc * n_cable)
     n_levels = 1 if objective == "minmax" else (n_obj if measure == "max" else 0)
     z = ca.MX.sym("z", n_levels)
+    W = [ca.MX.sym(f"w{i}", nw, k) for i, k in enumerate((n_obj, n_con, n_spine, n_cable))]
     g, lbg, ubg = [], [], []
 
     def add(expr, lo, hi):
@@ -328,31 +395,37 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     else:
         qo = ca.reshape(P[:3 * n_obj], n_obj, 3).T
         uo = z.T if measure == "max" else ca.MX.zeros(1, n_obj)
-        terms, rows = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo)
+        terms, rows, eqs = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo, W[0])
         f = ca.sum2(terms)
         if measure == "max":
             add(rows, -np.inf, 0.0)
+        add(eqs, 0.0, 0.0)
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T
     qsp = ca.reshape(P[3 * (n_obj + n_con):n_pose], n_spine, 3).T
-    add(spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp), 0.0, np.inf)
+    rows, eqs = spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp, W[2])
+    add(rows, 0.0, np.inf)
+    add(eqs, 0.0, 0.0)
     if n_cable:
         qca = ca.reshape(P[n_pose:], n_qc, n_cable)
-        add(pairs.map(n_cable)(ca.repmat(x, 1, n_cable), qca), 0.0, np.inf)
+        rows, eqs = pairs.map(n_cable)(ca.repmat(x, 1, n_cable), qca, W[3])
+        add(rows, 0.0, np.inf)
+        add(eqs, 0.0, 0.0)
     zc = ca.repmat(z if objective == "minmax" else ca.MX(0), 1, n_con)
-    up, low = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc)
+    up, low, eqs = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc, W[1])
     if up.numel():
         add(up, -np.inf, 0.0)
     add(low, 0.0, np.inf)
+    add(eqs, 0.0, 0.0)
     lo_c, hi_c = mech.spring_index_bounds
     add(glob(x), np.array([0.0, lo_c, 1e-3, 0.0]), np.array([np.inf, hi_c, 1.0, np.inf]))
-    X = ca.vertcat(x, z)
+    X = ca.vertcat(x, z, *(ca.vec(Wi) for Wi in W))
     # Ties (the tensions depend on the spring only through F2 and beta: a family of springs is
     # equally good) are broken by the least spring wire volume, weighted so as to move the
     # objective by at most ~TIE_BREAK N: a unique optimum, which IPOPT finds far more reliably.
     v, _ = _design_expressions(mech, sp_, x)
     f = f + TIE_BREAK * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
-    name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
+    name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}" + ("" if model == "linear" else f"_{model}")
     solver = nlp_solver(name, nlp, "ipopt", _IPOPT, jit=JIT)
     warm = nlp_variant(solver, name + "_warm", {**_IPOPT, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels)
@@ -379,13 +452,14 @@ class CodesignResult:
     start: dict = field(default_factory=dict)
     #: min-max: the largest measure the continuous worst-pose search found at the design (N)
     continuous_value: float = math.nan
+    model: str = "linear"                           # the spine model of the NLP and of the checks
 
     @property
     def success(self) -> bool:
         return self.status in ("solved", "acceptable")
 
     def to_dict(self) -> dict:
-        return {"objective": self.objective, "measure": self.measure, "value": self.value,
+        return {"objective": self.objective, "measure": self.measure, "model": self.model, "value": self.value,
                 "grid_value": self.grid_value, "continuous_value": json_float(self.continuous_value),
                 "variables": self.variables, "free": list(self.free),
                 "spring": self.spring, "status": self.status, "success": self.success,
@@ -397,17 +471,17 @@ class CodesignResult:
                 "a": self.variables["base_radius"], "b": self.variables["platform_radius"]}
 
 
-def _check(mech, sp_, values, objective, measure):
+def _check(mech, sp_, values, objective, measure, model="linear"):
     """The design on design.py's check grid by the production solve: T, the limits, the grid value."""
     from .design import _check_grid, measure_of, quadrature
     from .statics import solve_poses
     at = mechanism_of(mech, values, sp_.spring_free)
     ts, tp = _check_grid(mech)
-    sols = solve_poses(at, ts, tp)
+    sols = solve_poses(at, ts, tp, model=model)
     meas = measure_of(sols.tensions, measure)
     if objective == "average":
         qs, qp, w = quadrature(mech, 16, 16)
-        qsol = solve_poses(at, qs, qp)
+        qsol = solve_poses(at, qs, qp, model=model)
         value = float(measure_of(qsol.tensions, measure) @ w)
     else:
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
@@ -437,11 +511,11 @@ def _worst_poses(mech, sols, meas, objective, active, value):
     return [_pose(sols, k) for k in dict.fromkeys(add) if _pose(sols, k) not in active]
 
 
-def _continuous_worst(at: Mechanism, measure: str, sols) -> tuple[float, float, float]:
+def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
     production worst-pose search (design._continuous_max) at the designed mechanism `at`."""
     from .design import _continuous_max
-    return _continuous_max(at, measure, "linear", at.base_radius, at.platform_radius, sols.theta_s,
+    return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
                            sols.theta_p, sols.tensions)
 
 
@@ -462,20 +536,23 @@ def _spine_worst(sols, active):
     return new, failing
 
 
-def _cable_worst(at: Mechanism, sols):
+def _cable_worst(at: Mechanism, sols, held):
     """Where the check grid's cables come closer than limits.cable_diameter: the closest pair at
     its closest pose with the closest points, (theta_s, theta_p, pair[6] one-hot, s, t), for a
-    cable slot ([] where none). One pair a slot: the layout's symmetric pairs would add equal rows
-    (their multipliers are not unique, and IPOPT's grow without bound)."""
+    cable slot ([] where none, or where that cut is held already), and whether the distance
+    fails. One pair a slot: the layout's symmetric pairs would add equal rows (their multipliers
+    are not unique, and IPOPT's grow without bound); so would a cut held twice."""
     m = sols.margins
     if not m.fails["cable_distance"].any():
-        return []
+        return [], False
     k = int(np.nanargmin(m.cable_distance))
     base, top = limits.anchors(at, sols, limits.tip_wrench(sols)[2])
     i, j = (np.array(v) for v in zip(*PAIRS))
     dist, s, t = limits.segment_closest(base[k, i], top[k, i], base[k, j], top[k, j])
     c = int(np.argmin(dist))
-    return [(*_pose(sols, k), *np.eye(len(PAIRS))[c], s[c], t[c])]
+    cut = (*_pose(sols, k), *np.eye(len(PAIRS))[c], s[c], t[c])
+    repeated = any(np.allclose(cut, h, rtol=0.0, atol=1e-9) for h in held)
+    return ([] if repeated else [cut]), True
 
 
 def _binding(mech, sp_, values, sols, tol=1e-6):
@@ -514,8 +591,37 @@ def _binding(mech, sp_, values, sols, tol=1e-6):
     return tuple(out)
 
 
+class _Blocks:
+    """The pose blocks of the NLP's slots (nw x k per family of slots: objective nodes, tension,
+    spine-limit and cable-distance slots), in the NLP's x after the design and the levels."""
+
+    def __init__(self, init: ca.Function, nw: int, sizes: tuple):
+        self.init, self.nw = init, nw
+        self.W = [np.zeros((nw, k)) for k in sizes]
+        self.poses = [np.full((2, k), np.nan) for k in sizes]
+        self.total = nw * sum(sizes)
+
+    def pack(self, head: np.ndarray, poses) -> np.ndarray:
+        """head (the design and the levels) and the blocks; a slot whose pose (2 x k per family)
+        changed gets the start of `init` at the design in head."""
+        xd = head[:self.init.size1_in(0)]
+        for W, seen, now in zip(self.W, self.poses, poses):
+            new = ~np.all(now == seen, axis=0)
+            if self.nw and new.any():
+                q = np.vstack([now[:, new], np.zeros(int(new.sum()))])
+                W[:, new] = np.array(self.init.map(int(new.sum()))(xd, q))
+            seen[:] = now
+        return np.concatenate([head] + [W.T.ravel() for W in self.W])
+
+    def unpack(self, tail: np.ndarray) -> None:
+        at = 0
+        for W in self.W:
+            W[:] = tail[at:at + W.size].reshape(W.shape[1], self.nw).T
+            at += W.size
+
+
 def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
-             max_rounds: int = 20) -> CodesignResult:
+             max_rounds: int = 20, model: str = "linear") -> CodesignResult:
     """The optimal radii and spring of a config's co-design space (module docstring).
 
     Parameters
@@ -523,6 +629,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     mech : the config; `design:` bounds the free variables.
     objective : "minmax" (largest over the workspace) or "average" (over the quadrature).
     measure : "max" (T_max) or "sum" (T_sum).
+    model : the spine, "linear" (the closed form) or "elastica" (each pose of the NLP carries the
+        collocated (18) as a block of unknowns and equations, the spring symbolic).
     The NLP starts from the config's own design (clipped to the bounds).
     """
     from .design import MEASURES, quadrature
@@ -530,27 +638,39 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
+    if model not in MODELS:
+        raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
     t_start = time.perf_counter()
     sp_ = space(mech)
     start = start_values(mech)
-    x0 = np.array([min(max(start[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
+    active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max), (math.pi / 8, mech.theta_p_max)]
+    first = start
+    if model != "linear":
+        # The linear co-design is fast and its optimum close: the elastica's NLP (a block of
+        # unknowns per pose, in CasADi's VM) starts from its design and its active poses.
+        lin = codesign(mech, objective, measure, max_rounds)
+        if lin.success:
+            first = lin.variables
+            active = list(dict.fromkeys([*active, *lin.active_poses]))[:CAPACITY]
+    x0 = np.array([min(max(first[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
     lbx = np.array(sp_.lower) / np.array([SCALE[n] for n in sp_.free])
     ubx = np.array(sp_.upper) / np.array([SCALE[n] for n in sp_.free])
-    active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max), (math.pi / 8, mech.theta_p_max)]
     if objective == "minmax":
         qs = qp = weights = np.zeros(0)
     else:
         qs, qp, weights = quadrature(mech, 16, 16)
     n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
-    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable)
+    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model)
     cable_active = []
     iterations, rounds, status, message = 0, 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
+    blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[5], block_size(mech, model),
+                     (len(qs), CAPACITY, SPINE_SLOTS, n_cable))
     x = np.concatenate([x0, levels])
     value = grid_value = continuous_value = math.nan
     scale = np.array([SCALE[n] for n in sp_.free])
     values = sp_.values(x0 * scale)
-    spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure)[1], [])
+    spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure, model)[1], [])
     lam = None
 
     def slots(poses, n):
@@ -561,13 +681,19 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         on = [(s, t, 1.0, *st) for s, t, *st in cable_active]
         return np.array(on + [(0.0,) * (5 + len(PAIRS))] * (n - len(on))).ravel()
     for rounds in range(1, max_rounds + 1):
-        if len(active) > CAPACITY or len(spine_active) > SPINE_SLOTS or len(cable_active) > n_cable:
-            status, message = "failed", (f"the active set outgrew the NLP's {CAPACITY} tension, {SPINE_SLOTS} "
-                                         f"spine-limit and {n_cable} cable-distance poses")
+        over = [f"{len(held)} {what} poses (it holds {n})" for held, n, what in
+                ((active, CAPACITY, "tension"), (spine_active, SPINE_SLOTS, "spine-limit"),
+                 (cable_active, n_cable, "cable-distance (limits.cable_diameter)")) if len(held) > n]
+        if over:
+            status, message = "failed", f"the active set outgrew the NLP: {', '.join(over)}"
             break
-        p = np.concatenate([qs, qp, weights, slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS),
-                            cable_slots(n_cable)])
-        free = np.full(prob.n_levels, np.inf)
+        con, spi, cab = slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS), cable_slots(n_cable)
+        p = np.concatenate([qs, qp, weights, con, spi, cab])
+        # Each slot's block starts from the linear solution where its pose is new, else where the
+        # last solve left it.
+        x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs, qp]), con.reshape(3, -1)[:2],
+                                                     spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + len(PAIRS)).T[:2]))
+        free = np.full(prob.n_levels + blocks.total, np.inf)
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
         # the warm start fails, a cold start from the previous design decides.
@@ -581,6 +707,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
                 break
         lam = (np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel())
         x = np.array(sol["x"]).ravel()
+        blocks.unpack(x[len(x0) + prob.n_levels:])
         values = sp_.values(x[:len(x0)] * scale)
         value = float(sol["f"]) - TIE_BREAK * _wire_volume(values) / _wire_volume(start_values(mech))
         if status not in ("solved", "acceptable"):
@@ -588,17 +715,22 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
-        at, sols, meas, grid_value = _check(mech, sp_, values, objective, measure)
+        at, sols, meas, grid_value = _check(mech, sp_, values, objective, measure, model)
         new = _worst_poses(mech, sols, meas, objective, active, value)
         if objective == "minmax" and not new:
             # Between the grid's poses: design.py's local worst-pose search at the design.
-            continuous = _continuous_worst(at, measure, sols)
+            continuous = _continuous_worst(at, measure, sols, model)
             continuous_value = continuous[0]
             if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
                 new.append(continuous[1:])
         new_spine, failing = _spine_worst(sols, spine_active)
-        new_cable = _cable_worst(at, sols)
-        if not new and not failing and not new_cable:
+        new_cable, cable_failing = _cable_worst(at, sols, cable_active)
+        if cable_failing and not new_cable:
+            status, message = "failed", (f"the cables still come closer than limits.cable_diameter = "
+                                         f"{mech.limits.cable_diameter * 1e3:g} mm on the check grid with its closest "
+                                         f"points held by the NLP (round {rounds})")
+            break
+        if not new and not failing and not cable_failing:
             message = ("the check grid and the continuous search agree with the NLP" if objective == "minmax"
                        else "the check grid agrees with the NLP")
             break
@@ -619,9 +751,9 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
          "solid_height": values["active_coils"] * values["wire_diameter"],
          "rate_from": "formula" if sp_.spring_free else "config"},
         status, message, iterations, rounds, round(time.perf_counter() - t_start, 3),
-        tuple(active) + tuple(p for p in spine_active if p not in active),
-        limits_at(at, "linear", None, at.base_radius, at.platform_radius),
-        _binding(mech, sp_, values, sols) if solved else (), start, continuous_value)
+        tuple(dict.fromkeys([*active, *spine_active, *((c[0], c[1]) for c in cable_active)])),
+        limits_at(at, model, None, at.base_radius, at.platform_radius),
+        _binding(mech, sp_, values, sols) if solved else (), start, continuous_value, model)
 
 
 # --- the co-design study: the config's design, the anchors-only optimum, the co-design --------

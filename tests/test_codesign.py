@@ -34,13 +34,13 @@ def optimum(mech):
     return res
 
 
-def _evaluate(mech, values, spring_free=True):
+def _evaluate(mech, values, spring_free=True, model="linear"):
     """An independent evaluation of a design: the production solve on the check grid, the limits
     by limits.margins and the pose-free limits by hand. Returns (T_max, feasible)."""
     at = codesign.mechanism_of(mech, values, spring_free)
     sp = at.spring
     ts, tp = _check_grid(mech)
-    s = statics.solve_poses(at, ts, tp)
+    s = statics.solve_poses(at, ts, tp, model=model)
     F2 = sp.rate * (sp.free_length - at.t0)
     beta = sp.beta0 * at.t0 / sp.free_length
     index = 2 * sp.coil_radius / sp.wire_diameter
@@ -60,24 +60,53 @@ def test_spring_formulas_at_the_prototype(mech):
     assert h0 == pytest.approx(sp.pitch) and beta0 == pytest.approx(sp.beta0) and C0 == pytest.approx(sp.C0)
 
 
-def test_constraint_jacobian_matches_finite_differences(mech):
+@pytest.mark.parametrize("model", ["linear", "elastica"])
+def test_constraint_jacobian_matches_finite_differences(mech, model):
+    # Every row's derivatives in the design x and (elastica) the pose's block w, by central
+    # differences; the block at the linear start of the pose (not a solution: any point will do).
     sp_ = codesign.space(mech)
-    node, slot, spine, glob, pairs = codesign._slot_functions(mech, sp_, "minmax", "max")
+    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", model)
     x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free])
     q = np.array([0.3, math.radians(18), 1.0])
     qc = np.r_[q, np.eye(len(codesign.PAIRS))[2], 0.3, 0.7]
+    w0 = np.array(init(x0, q)).ravel() * 1.01
+    assert len(w0) == codesign.block_size(mech, model)
+    y0 = np.r_[x0, w0]
     for f, args in ((slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,)), (glob, ())):
-        out = ca.vertcat(*f.call([ca.MX.sym("x", len(x0)) if False else ca.DM(x0), *map(ca.DM, args)]))
-        X = ca.MX.sym("x", len(x0))
-        J = ca.Function("J", [X], [ca.jacobian(ca.vertcat(*f.call([X, *map(ca.DM, args)])), X)])(x0)
-        J = np.array(J)
+        block = f.n_in() > len(args) + 1
+
+        def call(y):
+            ins = [y[:len(x0)], *map(ca.DM, args)] + ([y[len(x0):]] if block else [])
+            return ca.vertcat(*f.call(ins))
+        n = len(y0) if block else len(x0)
+        Y = ca.MX.sym("y", len(y0))
+        J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))[:, :n]
         h = 1e-6
-        fd = np.column_stack([
-            (np.array(ca.vertcat(*f.call([ca.DM(x0 + h * e), *map(ca.DM, args)]))).ravel()
-             - np.array(ca.vertcat(*f.call([ca.DM(x0 - h * e), *map(ca.DM, args)]))).ravel()) / (2 * h)
-            for e in np.eye(len(x0))])
-        assert np.array(out).size == J.shape[0]
+        fd = np.column_stack([(np.array(call(ca.DM(y0 + h * e))).ravel() - np.array(call(ca.DM(y0 - h * e))).ravel())
+                              / (2 * h) for e in np.eye(len(y0))[:n]])
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+def test_elastica_block__solved__is_the_production_elastica(mech):
+    # The NLP's elastica block (the spring symbolic) solved by Newton at the config's own spring
+    # gives the production elastica's numbers (model.build_elastica, the spring's numbers
+    # substituted), pose by pose.
+    from neckopt.model import spring_values
+    block, start = codesign._elastica_block(*codesign._elastica_args(mech))
+    m, h = mech.payload.nominal
+    ts, tp = np.radians([0.0, 30.0, 200.0]), np.radians([5.0, 12.0, 20.0])
+    ref = statics.solve_poses(mech, ts, tp, model="elastica")
+    w, q, spr = ca.SX.sym("w", block.size1_in(0)), ca.SX.sym("q", 7), ca.SX.sym("spring", 3)
+    rf = ca.rootfinder("rf", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [block(w, q, spr)[0]]),
+                       {"abstol": 1e-14})
+    for k in range(len(ts)):
+        qk = [ts[k], tp[k], mech.t0, m, h, mech.base_radius, mech.platform_radius]
+        sk = spring_values(mech.spring)
+        wk = rf(start(qk, sk), ca.vertcat(*qk, *sk))
+        _, T, s0, F1, M, _, _ = block(wk, qk, sk)
+        assert float(s0) == pytest.approx(ref.s0[k], rel=1e-9) and float(F1) == pytest.approx(ref.F1[k], rel=1e-9)
+        assert float(M) == pytest.approx(ref.M[k], rel=1e-9)
+        np.testing.assert_allclose(np.array(T).ravel(), ref.tensions[k], rtol=1e-9)
 
 
 def test_optimum_meets_every_limit_and_beats_the_config(mech, optimum):
@@ -138,6 +167,20 @@ def test_average_codesign__the_quadrature_of_the_production_solve__and_a_scan_fi
     k = int(np.argmin(scan))
     assert np.isfinite(scan[k]) and res.value <= scan[k] * (1 + 1e-9)
     assert abs(res.variables["wire_diameter"] - d[k]) <= (d[1] - d[0]) * 1.01
+
+
+def test_elastica_codesign__judged_by_the_production_elastica(mech, optimum):
+    """The co-design with the elastica (a collocated block per pose in the NLP): the production
+    elastica on the check grid finds its value and every limit met, and the linear co-design's
+    optimum, judged by the elastica, is no better."""
+    res = codesign.codesign(mech, "minmax", "max", model="elastica")
+    assert res.success, res.message
+    assert res.model == "elastica" and res.to_dict()["model"] == "elastica"
+    value, ok = _evaluate(mech, res.variables, model="elastica")
+    assert ok and res.value * (1 - 1e-5) <= value <= res.value * (1 + 1e-9)
+    assert res.continuous_value == pytest.approx(res.value, rel=1e-7)
+    lin_value, lin_ok = _evaluate(mech, optimum.variables, model="elastica")
+    assert lin_ok and lin_value >= res.value * (1 - 1e-7)
 
 
 def test_anchors_only_matches_the_radii_design(mech):
@@ -249,6 +292,7 @@ def test_cli_design_runs_the_codesign_and_refuses_bad_input(tmp_path):
     d = json.loads(out.stdout)
     assert d["success"] and set(d["variables"]) == set(codesign.VARIABLES)
     assert d["spring"]["rate_from"] == "formula" and d["limit_margins"]["binding_limits"] == []
+    assert d["model"] == "linear"
     raw = yaml.safe_load(CONFIG.read_text())
     raw["spring"]["flexural_rigidity"] = 0.2321
     bad = tmp_path / "bad.yaml"
