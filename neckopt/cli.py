@@ -384,7 +384,8 @@ def _cmd_codesign(args, mech) -> int:
         print(api.to_json(record), end="")
     else:
         v, sp = res.variables, res.spring
-        print(f"co-design {args.objective} T_{args.measure}: value {res.value:.6f} N ({res.status}, "
+        spine = "" if res.model == "linear" else f", {res.model}"
+        print(f"co-design {args.objective} T_{args.measure}{spine}: value {res.value:.6f} N ({res.status}, "
               f"{res.rounds} rounds, {res.iterations} iterations, {res.seconds:.2f} s)\n"
               f"  a = {v['base_radius']:.6f} m, b = {v['platform_radius']:.6f} m, t0 = {v['t0']:.6f} m\n"
               f"  spring d = {v['wire_diameter'] * 1e3:.4f} mm, r = {v['coil_radius'] * 1e3:.4f} mm, "

@@ -630,7 +630,9 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     objective : "minmax" (largest over the workspace) or "average" (over the quadrature).
     measure : "max" (T_max) or "sum" (T_sum).
     model : the spine, "linear" (the closed form) or "elastica" (each pose of the NLP carries the
-        collocated (18) as a block of unknowns and equations, the spring symbolic).
+        collocated (18) as a block of unknowns and equations, the spring symbolic; it starts from
+        the linear co-design's optimum, whose IPOPT iterations and seconds the result includes, not
+        its rounds).
     The NLP starts from the config's own design (clipped to the bounds).
     """
     from .design import MEASURES, quadrature
@@ -644,14 +646,17 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     sp_ = space(mech)
     start = start_values(mech)
     active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max), (math.pi / 8, mech.theta_p_max)]
-    first = start
+    first, begun, iterations = start, "", 0
     if model != "linear":
         # The linear co-design is fast and its optimum close: the elastica's NLP (a block of
         # unknowns per pose, in CasADi's VM) starts from its design and its active poses.
         lin = codesign(mech, objective, measure, max_rounds)
+        iterations = lin.iterations
         if lin.success:
             first = lin.variables
             active = list(dict.fromkeys([*active, *lin.active_poses]))[:CAPACITY]
+        else:
+            begun = f" (from the config's design: the linear co-design to start from {lin.status})"
     x0 = np.array([min(max(first[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
     lbx = np.array(sp_.lower) / np.array([SCALE[n] for n in sp_.free])
     ubx = np.array(sp_.upper) / np.array([SCALE[n] for n in sp_.free])
@@ -662,7 +667,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
     prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model)
     cable_active = []
-    iterations, rounds, status, message = 0, 0, "failed", ""
+    rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[5], block_size(mech, model),
                      (len(qs), CAPACITY, SPINE_SLOTS, n_cable))
@@ -739,6 +744,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         cable_active.extend(new_cable)
     else:
         status, message = "failed", f"the exchange method did not settle in {max_rounds} rounds"
+    message += begun
     from .design import limits_at
     at = mechanism_of(mech, values, sp_.spring_free)
     K, l0, h0, beta0, C0 = spring_constants(at.spring, values, False)

@@ -17,6 +17,7 @@ import yaml
 import neckopt
 from neckopt import codesign, statics
 from neckopt.design import _check_grid, design, minmax_objective
+from neckopt.model import build_elastica
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "gao2012_codesign.yaml"
@@ -96,12 +97,14 @@ def test_elastica_block__solved__is_the_production_elastica(mech):
     m, h = mech.payload.nominal
     ts, tp = np.radians([0.0, 30.0, 200.0]), np.radians([5.0, 12.0, 20.0])
     ref = statics.solve_poses(mech, ts, tp, model="elastica")
+    production = build_elastica(mech)
     w, q, spr = ca.SX.sym("w", block.size1_in(0)), ca.SX.sym("q", 7), ca.SX.sym("spring", 3)
     rf = ca.rootfinder("rf", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [block(w, q, spr)[0]]),
                        {"abstol": 1e-14})
     for k in range(len(ts)):
         qk = [ts[k], tp[k], mech.t0, m, h, mech.base_radius, mech.platform_radius]
         sk = spring_values(mech.spring)
+        np.testing.assert_allclose(np.array(start(qk, sk)), np.array(production.start(qk[1:])), rtol=1e-12)
         wk = rf(start(qk, sk), ca.vertcat(*qk, *sk))
         _, T, s0, F1, M, _, _ = block(wk, qk, sk)
         assert float(s0) == pytest.approx(ref.s0[k], rel=1e-9) and float(F1) == pytest.approx(ref.F1[k], rel=1e-9)
