@@ -32,8 +32,9 @@ CABLE_ALLOWANCE there, the points fixed. At fixed points the distance is an uppe
 segments' (smooth in the design, where the closest points' clamps and the parallel cables of the
 straight spine are not), tight to second order in the design's step, so the rounds converge as
 the poses' do. The min-max is the continuous maximum (design.py's local search between the
-check grid's poses; here higher than the grid's by a few 1e-6 relative). Ties -- the tensions see the spring only through F2 and beta, so a family of
-springs is equally good -- are broken by the least wire volume (TIE_BREAK).
+check grid's poses; here higher than the grid's by a few 1e-6 relative). Ties -- the tensions
+see the spring only through F2 and beta, so a family of springs is equally good -- are broken by
+the least wire volume (TIE_BREAK).
 """
 from __future__ import annotations
 
@@ -425,7 +426,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     v, _ = _design_expressions(mech, sp_, x)
     f = f + TIE_BREAK * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
-    name = f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}" + ("" if model == "linear" else f"_{model}")
+    name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
+            + ("" if model == "linear" else f"_{model}"))
     solver = nlp_solver(name, nlp, "ipopt", _IPOPT, jit=JIT)
     warm = nlp_variant(solver, name + "_warm", {**_IPOPT, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels)

@@ -240,6 +240,7 @@ def report_text(c: SpineComparison) -> str:
     mech = c.mech
     deg = np.degrees(c.theta_p)
     nq = len(c.quantities)
+    changes = _sign_changes(c)
     rows = [[f"{r[0]:g}", r[1], r[2]] + [_f(v, ".4f") for v in r[3:3 + nq]] + [_f(r[3 + nq], ".5f")]
             for r in _rows(c)]
     units = ["F2 [N]", "s0 [m]", "F1 [N]", "M [N m]"] + [f"{q} [N]" for q in c.quantities[len(SPINE_QUANTITIES):]]
@@ -290,7 +291,7 @@ def report_text(c: SpineComparison) -> str:
         "## Largest relative difference from the rod", "",
         markdown_table(["θp [deg]", "linear", "elastica", "rod F2 [N]"], gap_rows), "",
         "Near a zero of the rod's value the relative difference of that quantity is large by construction"
-        + (f" (the rod's {_sign_changes(c)})." if _sign_changes(c) else "."), "",
+        + (f" (the rod's {changes})." if changes else "."), "",
         "## All models", "",
         markdown_table(["θp [deg]", "model", "status", *units, "L [m]"], rows), "",
         "## Out-of-plane motion: the same mechanism with three cables at 90°, 210°, 330°", "",
