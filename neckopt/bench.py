@@ -1,10 +1,13 @@
 """`neckopt bench`: neckopt against plain numpy/scipy baselines (baselines.py), same process.
 
 Each workload runs neckopt once untimed (it builds and compiles its Functions then; that one-time
-cost is reported apart), then `reps` times interleaved: neckopt, the baseline and, where there is
-one, a second, leaner baseline. The medians, their ratios baseline/neckopt and whether both gave
-the same answer (to the stated tolerance; the baselines' answers are those of their first timed
-run) are reported. A cProfile of one neckopt run per workload names what dominates it.
+cost is reported apart), then `reps` times interleaved: the baseline, neckopt and, where there is
+one, a second, leaner baseline after the baseline once more (untimed), so that neckopt and the lean
+baseline each follow the same numpy workload: a run's time depends on the caches and on whether
+its fresh memory is already mapped, which the call before it leaves. The medians, their ratios
+baseline/neckopt and whether both gave the same answer (to the stated tolerance; the baselines'
+answers are those of their first timed run) are reported. A cProfile of one neckopt run per
+workload names what dominates it.
 """
 from __future__ import annotations
 
@@ -130,9 +133,9 @@ def _every_field_extra(mech, ts, tp, t0, reps):
     def extra(ours, theirs):
         full, lean = [], []
         for _ in range(reps):
-            full.append(_timed(read_all)[0])
-            baselines.linear_grid(mech, ts, tp, t0)
-            lean.append(_timed(lambda: baselines.linear_tensions(mech, ts, tp, t0))[0])
+            for timed, run in ((full, read_all), (lean, lambda: baselines.linear_tensions(mech, ts, tp, t0))):
+                baselines.linear_grid(mech, ts, tp, t0)          # each after the same numpy run (see run)
+                timed.append(_timed(run)[0])
         f, le = statistics.median(full), statistics.median(lean)
         return ({"every_field_s": f, "every_field_lean_ratio": le / f},
                 f"with every per-pose field read as well (lengths, theta_s, theta_p, s0, F1, M, spine residual) "
@@ -357,11 +360,14 @@ def run(mech: Mechanism, quick: bool = False, progress=None, only: tuple[str, ..
         tn, tb, tl = [], [], []
         theirs = lean = None
         for _ in range(w.reps):
-            tn.append(_timed(w.neckopt)[0])
+            # neckopt and the lean baseline each run right after the baseline, so both find the
+            # caches and the memory allocator in the state one numpy workload leaves them
             dt, answer = _timed(w.baseline)
             tb.append(dt)
             theirs = answer if theirs is None else theirs
+            tn.append(_timed(w.neckopt)[0])
             if w.lean is not None:
+                w.baseline()
                 dt, answer = _timed(w.lean)
                 tl.append(dt)
                 lean = answer if lean is None else lean
@@ -398,7 +404,9 @@ def markdown(timings: list[Timing], info: dict, quick: bool) -> str:
              f"`neckopt bench{' --quick' if quick else ''}` on {info['processor']}, {info['cpus']} cores, "
              f"{info['platform']}; Python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}, "
              f"CasADi {info['casadi']}, jit {'on' if info['jit'] else 'off'}.", "",
-             "Medians of interleaved repetitions in one process; ratio = baseline / neckopt, lean ratio = "
+             "Medians of interleaved repetitions in one process (baseline, neckopt; where there is a lean "
+             "baseline, the baseline again untimed and the lean one: both follow the same numpy run); "
+             "ratio = baseline / neckopt, lean ratio = "
              "lean baseline / neckopt (linear_grid: a numpy closed form that returns the tensions alone, "
              "no lengths, statuses or residual). `first run` is neckopt's first, untimed call, which builds "
              "and compiles its Functions (once per process). The machine may be shared: ratios vary between "
@@ -409,7 +417,9 @@ def markdown(timings: list[Timing], info: dict, quick: bool) -> str:
     lines += ["", "## Where neckopt's time goes", "",
               "cProfile of one neckopt run per workload, share of the run's self time (compiled code counts "
               "where Python calls it). `kernels.py:grid` is the compiled pose loop (tensions and "
-              "six-component residual of every pose; the lengths where they are asked for); `kernels.py:__call__` the compiled in-plane solves "
+              "six-component residual of every pose; the lengths where they are asked for), and "
+              "`kernels.py:linear_grid` the linear spine's in-plane solve and pose loop in one call; "
+              "`kernels.py:__call__` the compiled in-plane solves "
               "(closed form or the elastica's Newton, once per distinct bend) or, in tri_grid and hex_minnorm_grid, "
               "the compiled Newton of the general model over every pose (distribution.py); `Function_call` a CasADi "
               "NLP solver (IPOPT or the SQP with its compiled derivatives); `_finish` and `solve_grid` the "

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import json
 import math
@@ -179,9 +180,10 @@ class Mechanism:
         return (self.platform_radii if self.platform_radii is not None
                 else (self.platform_radius,) * self.n_cables)
 
-    @property
+    @functools.cached_property
     def is_paper_layout(self) -> bool:
-        """Four cables at the paper's angles (to 1e-12 rad), platform angles = base angles, one radius each."""
+        """Four cables at the paper's angles (to 1e-12 rad), platform angles = base angles, one radius each
+        (worked out once per config: every solve asks)."""
         return (self.n_cables == 4 and _same_angles(self.cable_angles, PAPER_CABLE_ANGLES)
                 and _same_angles(self.platform_angles, self.cable_angles)
                 and self.base_radii is None and self.platform_radii is None)

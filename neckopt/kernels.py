@@ -8,7 +8,11 @@ here, compiled through the disk cache (cache.py) and called through ctypes on nu
 call keeps its work memory on its own stack, so one loaded kernel serves any number of threads.
 
 The trigonometry of theta_s and theta_p stays out of the inner loop (geometry accepts (cos, sin)
-pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s). On theta_s
+pairs), and s0, F1, M are evaluated once per theta_p (they do not depend on theta_s). The grid's
+pose loop is the pose kernel's CasADi instructions written one statement each into a loop gcc
+vectorises across poses (simd_loop: the same operations in the same order, four poses at a time
+with AVX2), and on the linear spine the in-plane solve of each row runs in the same C call
+(linear_grid). On theta_s
 grids that the paper's layout's symmetries map onto themselves (SPEC 4's, NS a multiple of 4) the
 kernel evaluates one eighth of the poses and the quarter turn and the mirror give the rest
 (grid_symmetry; tests/test_statics.py compares every pose with its direct evaluation).
@@ -21,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import functools
+import math
 import threading
 
 import casadi as ca
@@ -37,6 +42,13 @@ FLAGS = ("-O3", "-march=native", "-fopenmp")
 #: For the large generated functions (the rod's Newton systems: derivatives through its
 #: integration), -O1: gcc's -O3 takes minutes on them for little gain.
 LARGE_FLAGS = ("-O1", "-march=native", "-fopenmp")
+#: For the vectorised pose loops (simd_loop): without errno, gcc's sqrt is one instruction (the
+#: same IEEE result) and vectorises.
+SIMD_FLAGS = FLAGS + ("-fno-math-errno",)
+#: Poses from which the pose loops run on a thread team (measured: 36,000 grid poses evaluated
+#: take 0.57 ms on one thread and 0.35 ms on two; the 4,500 a symmetric grid of them evaluates,
+#: 0.23 ms and 0.16 ms warm, but a team woken after a pause costs more than it saves).
+POSE_PARALLEL_MIN = 16384
 
 _MEMORY = r"""
 #include <stddef.h>
@@ -63,9 +75,17 @@ _DEFS = ("#define KERNEL {name}\n#define N_ARG {n_in}\n#define N_RES {n_out}\n#d
          "#define PARALLEL_MIN {parallel_min}\n")
 
 
+#: A second Function in the same C (the linear in-plane solve beside the pose kernel): INPLANE
+#: of one vector input of INPLANE_N_IN values, with its own work memory.
+_INPLANE_DEFS = ("#define INPLANE {name}\n#define INPLANE_N_IN {nnz_in}\n#define INPLANE_MEMORY "
+                 "casadi_real in_w[{sz_w}]; casadi_int in_iw[{sz_iw} + 1]; "
+                 "const casadi_real* in_arg[{n_in} + {sz_arg}]; casadi_real* in_res[{n_out} + {sz_res}];\n")
+
+
 def _compiled(kind: str, f: ca.Function, loops: str, parallel_min: int, functions: dict,
-              flags: tuple = FLAGS) -> ctypes.CDLL:
-    """f generated to C by CasADi with `loops` calling it (as KERNEL), compiled through the cache.
+              flags: tuple = FLAGS, inplane: ca.Function | None = None) -> ctypes.CDLL:
+    """f generated to C by CasADi with `loops` calling it (as KERNEL), and `inplane` beside it
+    (as INPLANE, _INPLANE_DEFS), compiled through the cache.
 
     The loops run in parallel from `parallel_min` items on: below that a thread team costs more
     than it saves. The cache key is f serialised (with the templates and options the C is made
@@ -77,8 +97,14 @@ def _compiled(kind: str, f: ca.Function, loops: str, parallel_min: int, function
         cg.add(f)
         defs = _DEFS.format(name=f.name(), n_in=f.n_in(), n_out=f.n_out(), sz_w=max(f.sz_w(), 1),
                             sz_iw=f.sz_iw(), sz_arg=f.sz_arg(), sz_res=f.sz_res(), parallel_min=parallel_min)
+        if inplane is not None:
+            cg.add(inplane)
+            defs += _INPLANE_DEFS.format(name=inplane.name(), nnz_in=inplane.nnz_in(0), n_in=inplane.n_in(),
+                                         n_out=inplane.n_out(), sz_w=max(inplane.sz_w(), 1),
+                                         sz_iw=inplane.sz_iw(), sz_arg=inplane.sz_arg(), sz_res=inplane.sz_res())
         return cg.dump() + defs + _MEMORY + loops
-    spec = "\0".join([f.serialize(), repr(sorted(_CODEGEN.items())), _DEFS, str(parallel_min), _MEMORY, loops])
+    spec = "\0".join([f.serialize(), repr(sorted(_CODEGEN.items())), _DEFS, str(parallel_min), _MEMORY, loops]
+                     + ([] if inplane is None else [inplane.serialize(), _INPLANE_DEFS]))
     return cache.library_keyed(kind, spec, source, flags, functools.partial(_load, functions))
 
 
@@ -131,70 +157,114 @@ static double row_worst(double worst, const double* T, double r) {
   return r > worst ? r : worst;
 }
 
-/* theta_s (cos, sin) varies along k, the theta_p inputs (8 of them) along j; the six scalars
-   (t0, m, h, a, b, F2) are fixed. Outputs: T[4], l[4], r per pose, theta_s fastest, and each
-   row's worst (row_worst). */
-void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
-                  const double* sc, double* T, double* l, double* r, double* worst) {
-  long long j;
-  #pragma omp parallel for schedule(static) if (ns * np >= PARALLEL_MIN)
-  for (j = 0; j < np; ++j) {
-    KERNEL_MEMORY
-    long long k, i;
-    double w_j = 0;
-    for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
-    for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
-    for (k = 0; k < ns; ++k) {
-      long long n = j * ns + k;
-      arg[0] = cs + k; arg[1] = ss + k;
-      res[0] = T + 4 * n; res[1] = l ? l + 4 * n : 0; res[2] = r + n;
-      KERNEL(arg, res, iw, w, 0);
-      w_j = row_worst(w_j, T + 4 * n, r[n]);
-    }
-    worst[j] = w_j;
-  }
+/* A row whose in-plane numbers are not finite has no worst residual either: the residual's max
+   abs skips NaN (CasADi's fmax). */
+static double row_inputs_worst(double worst, const double* pp) {
+  int i;
+  for (i = 0; i < 8; ++i) if (!isfinite(pp[i])) return NAN;
+  return worst;
 }
 
-/* The same grid over 4 nq angles theta_s that a quarter turn maps onto themselves (theta_s[k + nq]
+#define POSE_INPUTS(cs, ss, pp, sc) cs, ss, pp, pp + 1, pp + 2, pp + 3, pp + 4, pp + 5, pp + 6, pp + 7, \
+  sc, sc + 1, sc + 2, sc + 3, sc + 4, sc + 5
+
+/* Poses k < n of one theta_p row: theta_s (cos, sin) varies along k, the row's 8 inputs pp and
+   the six scalars sc (t0, m, h, a, b, F2) are fixed; T[4], l[4] (unless NULL), r from the row's
+   start, by the vectorised kernel (pose_row_l, pose_row: simd_loop). */
+static void pose_row_any(long long n, const double* cs, const double* ss, const double* pp, const double* sc,
+                         double* T, double* l, double* r) {
+  if (l) pose_row_l(n, POSE_INPUTS(cs, ss, pp, sc), T, l, r);
+  else pose_row(n, POSE_INPUTS(cs, ss, pp, sc), T, r);
+}
+
+/* The ns poses of a row; returns the row's worst (row_worst, row_inputs_worst). */
+static double full_row(long long ns, const double* cs, const double* ss, const double* pp, const double* sc,
+                       double* T, double* l, double* r) {
+  long long k;
+  double w_j = 0;
+  pose_row_any(ns, cs, ss, pp, sc, T, l, r);
+  for (k = 0; k < ns; ++k) w_j = row_worst(w_j, T + 4 * k, r[k]);
+  return row_inputs_worst(w_j, pp);
+}
+
+/* The same row over 4 nq angles theta_s that a quarter turn maps onto themselves (theta_s[k + nq]
    = theta_s[k] + pi/2): the kernel runs on the first nq, and the paper's layout, invariant under a
    quarter turn about z, gives the rest. At theta_s + t pi/2 cable (i + t) mod 4 takes cable i's
    tension and length; the six residual components turn with the pose (x, y -> -y, x), so their
    max abs is the same. With `mirror` (theta_s[0] = 0 and theta_s[nq - k] = pi/2 - theta_s[k]) the
    layout's mirror image in the 45 deg plane, which reverses the cables' order, gives the second
-   half of the first quarter too (the residual's components change sign, not size).
-   `cs`, `ss` hold the first nq angles; T, l, r are (np, 4 nq, ...); a row's worst is that of the
-   poses evaluated, which the others copy. */
-void neckopt_grid_quarter(long long nq, long long np, const double* cs, const double* ss, const double* pp,
-                          const double* sc, double* T, double* l, double* r, double* worst, long long mirror) {
-  long long j;
-  #pragma omp parallel for schedule(static) if (4 * nq * np >= PARALLEL_MIN)
-  for (j = 0; j < np; ++j) {
-    KERNEL_MEMORY
-    long long k, i, t;
-    double w_j = 0;
-    for (i = 0; i < 8; ++i) arg[2 + i] = pp + 8 * j + i;
-    for (i = 0; i < 6; ++i) arg[10 + i] = sc + i;
-    for (k = 0; k < nq; ++k) {
-      long long n = 4 * j * nq + k;
-      if (mirror && 2 * k > nq) {
-        long long src = 4 * j * nq + (nq - k);
-        for (i = 0; i < 4; ++i) T[4 * n + i] = T[4 * src + 3 - i];
-        if (l) for (i = 0; i < 4; ++i) l[4 * n + i] = l[4 * src + 3 - i];
-        r[n] = r[src];
-      } else {
-        arg[0] = cs + k; arg[1] = ss + k;
-        res[0] = T + 4 * n; res[1] = l ? l + 4 * n : 0; res[2] = r + n;
-        KERNEL(arg, res, iw, w, 0);
-        w_j = row_worst(w_j, T + 4 * n, r[n]);
-      }
-      for (t = 1; t < 4; ++t) {
-        long long m = n + t * nq;
-        for (i = 0; i < 4; ++i) T[4 * m + (i + t) % 4] = T[4 * n + i];
-        if (l) for (i = 0; i < 4; ++i) l[4 * m + (i + t) % 4] = l[4 * n + i];
-        r[m] = r[n];
-      }
+   half of the first quarter too (k > nq / 2; the residual's components change sign, not size).
+   `cs`, `ss` hold the first nq angles; a row's worst is that of the poses evaluated, which the
+   others copy. */
+static double quarter_row(long long nq, const double* cs, const double* ss, const double* pp, const double* sc,
+                          double* T, double* l, double* r, long long mirror) {
+  long long k, i, t, n_eval = mirror && nq / 2 + 1 < nq ? nq / 2 + 1 : nq;
+  double w_j = 0;
+  pose_row_any(n_eval, cs, ss, pp, sc, T, l, r);
+  for (k = 0; k < nq; ++k) {
+    if (k >= n_eval) {
+      long long src = nq - k;
+      for (i = 0; i < 4; ++i) T[4 * k + i] = T[4 * src + 3 - i];
+      if (l) for (i = 0; i < 4; ++i) l[4 * k + i] = l[4 * src + 3 - i];
+      r[k] = r[src];
+    } else {
+      w_j = row_worst(w_j, T + 4 * k, r[k]);
     }
-    worst[j] = w_j;
+    for (t = 1; t < 4; ++t) {
+      long long m = k + t * nq;
+      for (i = 0; i < 4; ++i) T[4 * m + (i + t) % 4] = T[4 * k + i];
+      if (l) for (i = 0; i < 4; ++i) l[4 * m + (i + t) % 4] = l[4 * k + i];
+      r[m] = r[k];
+    }
+  }
+  return row_inputs_worst(w_j, pp);
+}
+
+/* Poses the kernel evaluates on a grid with `symmetry` (one in 4 or 8 of them with symmetry): the
+   vectorised kernel takes ~15 ns a pose, so a thread team, whose start after a pause costs
+   ~0.1 ms, pays only on large grids. */
+static long long evaluated(long long ns, long long np, long long symmetry) {
+  return ns * np / (symmetry == 2 ? 8 : symmetry == 1 ? 4 : 1);
+}
+
+/* The grid: the theta_p inputs (8 of them) of row j at pp + 8 j. Outputs T[4], l[4], r per pose,
+   theta_s fastest, and each row's worst. symmetry (grid_symmetry): 0 none; 1 the quarter turn (the
+   kernel runs on the first ns / 4 angles of cs, ss); 2 with the mirror. */
+void neckopt_grid(long long ns, long long np, const double* cs, const double* ss, const double* pp,
+                  const double* sc, double* T, double* l, double* r, double* worst, long long symmetry) {
+  long long j;
+  #pragma omp parallel for schedule(static) if (evaluated(ns, np, symmetry) >= PARALLEL_MIN)
+  for (j = 0; j < np; ++j) {
+    long long n = j * ns;
+    double* lj = l ? l + 4 * n : 0;
+    worst[j] = symmetry ? quarter_row(ns / 4, cs, ss, pp + 8 * j, sc, T + 4 * n, lj, r + n, symmetry == 2)
+                        : full_row(ns, cs, ss, pp + 8 * j, sc, T + 4 * n, lj, r + n);
+  }
+}
+
+/* The linear spine's grid in one call: each row's in-plane closed form (INPLANE: key = theta_p
+   and q, 7 numbers into sol + 7 j), then its poses as neckopt_grid's. tpc: (theta_p, cos, sin)
+   per row; q: t0, m, h, a, b and the spring's numbers (the in-plane key after theta_p); F2. */
+void neckopt_linear_grid(long long ns, long long np, const double* cs, const double* ss, const double* tpc,
+                         const double* q, double F2, double* sol, double* T, double* l, double* r,
+                         double* worst, long long symmetry) {
+  long long j;
+  #pragma omp parallel for schedule(static) if (evaluated(ns, np, symmetry) >= PARALLEL_MIN)
+  for (j = 0; j < np; ++j) {
+    INPLANE_MEMORY
+    long long i, n = j * ns;
+    double key[INPLANE_N_IN], pp[8], sc[6];
+    double* lj = l ? l + 4 * n : 0;
+    key[0] = tpc[3 * j];
+    for (i = 1; i < INPLANE_N_IN; ++i) key[i] = q[i - 1];
+    in_arg[0] = key; in_res[0] = sol + 7 * j;
+    INPLANE(in_arg, in_res, in_iw, in_w, 0);
+    for (i = 0; i < 3; ++i) pp[i] = tpc[3 * j + i];
+    for (i = 0; i < 5; ++i) pp[3 + i] = sol[7 * j + i];
+    for (i = 0; i < 5; ++i) sc[i] = q[i];
+    sc[5] = F2;
+    worst[j] = symmetry ? quarter_row(ns / 4, cs, ss, pp, sc, T + 4 * n, lj, r + n, symmetry == 2)
+                        : full_row(ns, cs, ss, pp, sc, T + 4 * n, lj, r + n);
   }
 }
 
@@ -213,32 +283,93 @@ void neckopt_poses(long long n, const double* in, double* T, double* l, double* 
 """
 
 
+#: C of CasADi's scalar operations, as its own code generation writes them (casadi_sq is x*x,
+#: casadi_fmax is C99's fmax: NECKOPT_FMAX keeps fmax's NaN rule in a form gcc vectorises).
+_C_OPS = {ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})", ca.OP_DIV: "({0}/{1})",
+          ca.OP_NEG: "(-{0})", ca.OP_SQ: "({0}*{0})", ca.OP_TWICE: "(2.*{0})", ca.OP_SQRT: "sqrt({0})",
+          ca.OP_FABS: "fabs({0})", ca.OP_FMAX: "NECKOPT_FMAX({0},{1})", ca.OP_ASSIGN: "{0}"}
+_SIMD_PRELUDE = "#define NECKOPT_FMAX(x, y) (((x) > (y) || (y) != (y)) ? (x) : (y))\n"
+
+
+def simd_loop(f: ca.Function, name: str, per_item: tuple, stores: dict) -> str:
+    """A C loop over items k that gcc vectorises (`omp simd`): f's instructions, one statement
+    each and in CasADi's order, inlined in the loop body.
+
+    f is an SX Function of scalar inputs; `per_item` the inputs that vary along k (read as
+    `in{i}[k]`), the others fixed (`in{i}[0]`); `stores` maps an output to a C format of where
+    nonzero {j} of item k goes (outputs not in it are not stored). The function is
+    `static void name(long long n, const double* in0, ..., double* out{o} ...)` over the outputs
+    in `stores`. Raises CompileError on an operation it does not translate.
+    """
+    ins = ", ".join(f"const double* restrict in{i}" for i in range(f.n_in()))
+    outs = ", ".join(f"double* restrict out{o}" for o in sorted(stores))
+    fixed = "".join(f"  const double x{i} = in{i}[0];\n" for i in range(f.n_in()) if i not in per_item)
+    body = []
+    for k in range(f.n_instructions()):
+        op, arg, out = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            src = f"in{arg[0]}[k]" if arg[0] in per_item else f"x{arg[0]}"
+            if f.nnz_in(arg[0]) != 1:
+                raise cache.CompileError(f"simd_loop({f.name()}): input {arg[0]} is not a scalar")
+            body.append(f"w{out[0]} = {src};")
+        elif op == ca.OP_OUTPUT:
+            if out[0] in stores:
+                body.append(stores[out[0]].format(j=out[1]).replace("$", f"w{arg[0]}"))
+        elif op == ca.OP_CONST:
+            c = f.instruction_constant(k)
+            if not math.isfinite(c):
+                raise cache.CompileError(f"simd_loop({f.name()}): constant {c}")
+            body.append(f"w{out[0]} = {float(c).hex()};")
+        elif op in _C_OPS:
+            body.append(f"w{out[0]} = " + _C_OPS[op].format(*(f"w{a}" for a in arg)) + ";")
+        else:
+            raise cache.CompileError(f"simd_loop({f.name()}): operation {op} not translated")
+    work = ", ".join(f"w{i}" for i in range(max(f.sz_w(), 1)))
+    return (f"static void {name}(long long n, {ins}, {outs}) {{\n{fixed}  long long k;\n"
+            f"  #pragma omp simd\n  for (k = 0; k < n; ++k) {{\n    double {work};\n    "
+            + "\n    ".join(body) + "\n  }\n}\n")
+
+
 class PoseLoops:
     """The pose kernel in C loops: no copies of the per-theta_p inputs (which CasADi's map with
-    non-repeated inputs makes) and no per-pose Python."""
+    non-repeated inputs makes) and no per-pose Python; beside it the linear spine's in-plane
+    solve, so a linear grid is one call (linear_grid)."""
 
-    def __init__(self, kernel: ca.Function):
-        self.lib = _compiled("pose", kernel, _POSE_LOOPS, 4096, {
-            "neckopt_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 5 + [_OptionalPtr] + [_PTR] * 2,
-            "neckopt_grid_quarter": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 5 + [_OptionalPtr]
-            + [_PTR] * 2 + [ctypes.c_longlong],
-            "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4})
+    def __init__(self, kernel: ca.Function, inplane: ca.Function):
+        grid = [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 4 + [_PTR, _OptionalPtr, _PTR, _PTR, ctypes.c_longlong]
+        loops = _SIMD_PRELUDE + "".join(
+            simd_loop(kernel, name, (0, 1), {o: f"out{o}[4 * k + {{j}}] = $;" if o < 2 else "out2[k] = $;"
+                                             for o in outs})
+            for name, outs in (("pose_row_l", (0, 1, 2)), ("pose_row", (0, 2)))) + _POSE_LOOPS
+        self.lib = _compiled("pose", kernel, loops, POSE_PARALLEL_MIN, {
+            "neckopt_grid": grid,
+            "neckopt_linear_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 4 + [ctypes.c_double, _PTR]
+            + grid[6:],
+            "neckopt_poses": [ctypes.c_longlong] + [_PTR] * 4}, SIMD_FLAGS, inplane=inplane)
 
     def grid(self, cs, ss, pp, sc, symmetry: int = 0, lengths: bool = True):
         """symmetry (see grid_symmetry): 1, the 4 nq angles of cs, ss are closed under the quarter
         turn (only their first nq are evaluated); 2, also under the mirror of the first quarter.
 
         Returns T, l (NP, NS, 4; None without `lengths`), r (NP, NS) and each theta_p row's worst:
-        its largest r, NaN where a residual or a tension of the row is not finite."""
+        its largest r, NaN where a residual or a tension of the row, or one of its inputs pp, is
+        not finite (CasADi's max abs skips NaN)."""
         ns, np_ = len(cs), len(pp)
-        T, r, worst = np.empty((np_, ns, 4)), np.empty((np_, ns)), np.empty(np_)
-        l = np.empty((np_, ns, 4)) if lengths else None
+        T, l, r, worst = _grid_outputs(ns, np_, lengths)
         args = [np.ascontiguousarray(v, dtype=float) for v in (cs, ss, pp, sc)]
-        if symmetry:
-            self.lib.neckopt_grid_quarter(ns // 4, np_, *args, T, l, r, worst, int(symmetry == 2))
-        else:
-            self.lib.neckopt_grid(ns, np_, *args, T, l, r, worst)
+        self.lib.neckopt_grid(ns, np_, *args, T, l, r, worst, symmetry)
         return T, l, r, worst
+
+    def linear_grid(self, cs, ss, tpc, q, F2, symmetry: int = 0, lengths: bool = True):
+        """The linear spine's in-plane solve of each row (tpc: theta_p, cos, sin per row; q: the key
+        after theta_p, INPLANE[1:] and the SPRING numbers) and its poses (grid) in one call:
+        sol (NP x 7, as inplane), T, l, r, worst."""
+        ns, np_ = len(cs), len(tpc)
+        T, l, r, worst = _grid_outputs(ns, np_, lengths)
+        sol = np.empty((np_, 7))
+        # (the inputs are linear_grid's own contiguous arrays; the argument types check that)
+        self.lib.neckopt_linear_grid(ns, np_, cs, ss, tpc, q, F2, sol, T, l, r, worst, symmetry)
+        return sol, T, l, r, worst
 
     def poses(self, columns):
         # One input per row: each row is one contiguous copy (column_stack's strided writes cost
@@ -252,11 +383,18 @@ class PoseLoops:
         return T, l, r
 
 
+def _grid_outputs(ns: int, np_: int, lengths: bool):
+    """Fresh T, l (None without `lengths`), r and worst of an NP x NS grid."""
+    return (np.empty((np_, ns, 4)), np.empty((np_, ns, 4)) if lengths else None, np.empty((np_, ns)),
+            np.empty(np_))
+
+
 class VMLoops:
     """The same interface in CasADi's virtual machine (no C compiler, or NECKOPT_JIT=0)."""
 
-    def __init__(self, kernel: ca.Function):
+    def __init__(self, kernel: ca.Function, inplane: ca.Function):
         self.kernel = kernel
+        self.inplane = VMMap(inplane)
 
     def grid(self, cs, ss, pp, sc, symmetry: int = 0, lengths: bool = True):
         ns, np_ = len(cs), len(pp)
@@ -264,9 +402,15 @@ class VMLoops:
             [np.full(ns * np_, v) for v in sc]
         T, l, r = self.poses(cols)
         T, l, r = T.reshape(np_, ns, 4), l.reshape(np_, ns, 4), r.reshape(np_, ns)
-        finite = np.isfinite(r).all(axis=1) & np.isfinite(T).all(axis=(1, 2))
+        finite = np.isfinite(r).all(axis=1) & np.isfinite(T).all(axis=(1, 2)) & np.isfinite(pp).all(axis=1)
         worst = np.where(finite, r.max(axis=1, initial=0.0), np.nan)
         return T, l if lengths else None, r, worst
+
+    def linear_grid(self, cs, ss, tpc, q, F2, symmetry: int = 0, lengths: bool = True):
+        tpc = np.asarray(tpc, dtype=float).reshape(-1, 3)
+        sol = self.inplane(np.column_stack([tpc[:, 0], np.broadcast_to(q, (len(tpc), len(q)))]))
+        pp = np.column_stack([tpc, sol[:, :5]])
+        return (sol, *self.grid(cs, ss, pp, np.r_[q[:5], F2], symmetry, lengths))
 
     def poses(self, columns):
         n = len(columns[0])
@@ -352,13 +496,18 @@ def pose_loops(mech: Mechanism):
 
 @functools.lru_cache(maxsize=16)
 def _pose_loops(gravity: float):
-    kernel = _pose_kernel(gravity)
+    functions = loop_functions(gravity)
     if jit_enabled():
         try:
-            return PoseLoops(kernel)
+            return PoseLoops(*functions)
         except cache.CompileError as err:
             cache.fallback("the pose kernel", err)
-    return VMLoops(kernel)
+    return VMLoops(*functions)
+
+
+def loop_functions(gravity: float) -> tuple[ca.Function, ca.Function]:
+    """The pose kernel and the linear in-plane solve the pose loops are made of."""
+    return _pose_kernel(gravity), _inplane_outputs(gravity, "linear")
 
 
 def _inplane_outputs(key, spine: str) -> ca.Function:
@@ -419,18 +568,27 @@ def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndar
     b = mech.platform_radius if b is None else b
     pp = np.column_stack([theta_p, np.cos(theta_p), np.sin(theta_p), sol[:, :5]])
     F2 = spring.compression_load(mech.spring, t0)
-    T, l, r, worst = pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp,
-                                           np.array([t0, m, h, a, b, F2], dtype=float), grid_symmetry(theta_s),
-                                           lengths)
-    # The residual's max abs skips NaN (CasADi's fmax): a row whose in-plane numbers are not
-    # finite has no worst residual either.
-    worst[~np.isfinite(pp).all(axis=1)] = np.nan
-    return T, l, r, worst
+    return pose_loops(mech).grid(np.cos(theta_s), np.sin(theta_s), pp, np.array([t0, m, h, a, b, F2], dtype=float),
+                                 grid_symmetry(theta_s), lengths)
+
+
+def linear_grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, t0: float, m: float, h: float,
+                lengths: bool = True):
+    """The linear spine's grid at the config's radii: inplane's sol (NP x 7) of each theta_p and
+    grid's T, l, residual and worst from it, in one compiled call (the same numbers as the two)."""
+    tp = np.asarray(theta_p, dtype=float)
+    tpc = np.empty((len(tp), 3))
+    tpc[:, 0], tpc[:, 1], tpc[:, 2] = tp, np.cos(tp), np.sin(tp)
+    q = np.array([t0, m, h, mech.base_radius, mech.platform_radius, *spring_values(mech.spring)], dtype=float)
+    return pose_loops(mech).linear_grid(np.cos(theta_s), np.sin(theta_s), tpc, q,
+                                        float(spring.compression_load(mech.spring, t0)), grid_symmetry(theta_s),
+                                        lengths)
 
 
 #: How close the grid's angles must be to their images under the layout's symmetries for the
 #: grid to count as closed under them (rad; 2 pi k / NS rounds to ~1e-15).
 SYMMETRY_TOL = 1e-12
+_QUARTERS = np.pi / 2 * np.arange(4)[:, None]
 
 
 def grid_symmetry(theta_s: np.ndarray) -> int:
@@ -443,11 +601,16 @@ def grid_symmetry(theta_s: np.ndarray) -> int:
     if ns < 4 or ns % 4:
         return 0
     blocks = ts.reshape(4, ns // 4)
-    if not np.all(np.abs(blocks - blocks[0] - np.pi / 2 * np.arange(4)[:, None]) <= SYMMETRY_TOL):
+    dev = blocks - blocks[0]
+    dev -= _QUARTERS
+    if not np.abs(dev, out=dev).max() <= SYMMETRY_TOL:          # NaN fails too
         return 0
     first = blocks[0]
-    mirrored = abs(first[0]) <= SYMMETRY_TOL and np.all(np.abs(first[1:] + first[:0:-1] - np.pi / 2) <= SYMMETRY_TOL)
-    return 2 if mirrored else 1
+    if not abs(first[0]) <= SYMMETRY_TOL:
+        return 1
+    dev = first[1:] + first[:0:-1]
+    dev -= np.pi / 2
+    return 2 if len(dev) == 0 or np.abs(dev, out=dev).max() <= SYMMETRY_TOL else 1
 
 
 def poses(mech: Mechanism, theta_s, theta_p, t0, m, h, sol: np.ndarray, a=None, b=None):

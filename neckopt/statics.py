@@ -72,15 +72,27 @@ def resolve_method(model: str, method: str | None) -> str:
     return method
 
 
-def check_pose(mech: Mechanism, theta_p: np.ndarray, t0: np.ndarray) -> None:
-    """Reject poses outside the model's domain (ValueError with the offending value)."""
-    bad = ~((theta_p >= 0) & (theta_p < math.pi / 2))
-    if bad.any():
+def _extent(x, empty: float) -> tuple[float, float]:
+    """(min, max) of a float or an array (`empty` for both where it has no entries); a NaN
+    carries through, so no range check passes it."""
+    if isinstance(x, float):
+        return x, x
+    return x.min(initial=empty), x.max(initial=empty)
+
+
+def check_pose(mech: Mechanism, theta_p: np.ndarray, t0) -> None:
+    """Reject poses outside the model's domain (ValueError with the offending value); t0 is an
+    array or one float."""
+    lo, hi = _extent(theta_p, 0.0)
+    if not (lo >= 0 and hi < math.pi / 2):
+        bad = ~((theta_p >= 0) & (theta_p < math.pi / 2))
         raise InputError(f"theta_p = {math.degrees(theta_p[bad][0]):g} deg: expected 0 <= theta_p < 90 deg")
-    bad = ~((t0 > 0) & (t0 < mech.spring.free_length))
-    if bad.any():
-        raise InputError(f"t0 = {t0[bad][0]:g} m: expected 0 < t0 < free_length = "
-                         f"{mech.spring.free_length:g} m (a compressed spring)")
+    l0 = mech.spring.free_length
+    lo, hi = _extent(t0, l0 / 2)
+    if not (lo > 0 and hi < l0):
+        t0 = np.atleast_1d(t0)
+        raise InputError(f"t0 = {t0[~((t0 > 0) & (t0 < l0))][0]:g} m: expected 0 < t0 < free_length = {l0:g} m "
+                         "(a compressed spring)")
 
 
 #: The largest payload weight m g and centre-of-mass height |h| a solve takes (N, m): far beyond
@@ -88,13 +100,18 @@ def check_pose(mech: Mechanism, theta_p: np.ndarray, t0: np.ndarray) -> None:
 MAX_WEIGHT, MAX_COM_HEIGHT = 1e12, 1e3
 
 
-def check_payload(mech: Mechanism, mass: np.ndarray, com_height: np.ndarray) -> None:
-    """Reject payloads no balance can be computed with (InputError with the offending value)."""
-    bad = ~((mass >= 0) & (mass <= MAX_WEIGHT / mech.gravity))
-    if bad.any():
+def check_payload(mech: Mechanism, mass, com_height) -> None:
+    """Reject payloads no balance can be computed with (InputError with the offending value);
+    arrays or floats."""
+    lo, hi = _extent(mass, 0.0)
+    if not (lo >= 0 and hi <= MAX_WEIGHT / mech.gravity):
+        mass = np.atleast_1d(mass)
+        bad = ~((mass >= 0) & (mass <= MAX_WEIGHT / mech.gravity))
         raise InputError(f"mass = {mass[bad][0]:g} kg: expected 0 <= m with a weight m g below {MAX_WEIGHT:g} N")
-    bad = ~(np.abs(com_height) <= MAX_COM_HEIGHT)
-    if bad.any():
+    lo, hi = _extent(com_height, 0.0)
+    if not (lo >= -MAX_COM_HEIGHT and hi <= MAX_COM_HEIGHT):
+        com_height = np.atleast_1d(com_height)
+        bad = ~(np.abs(com_height) <= MAX_COM_HEIGHT)
         raise InputError(f"com_height = {com_height[bad][0]:g} m: expected |h| <= {MAX_COM_HEIGHT:g} m")
 
 
@@ -187,10 +204,9 @@ def solve_keys(mech, model, q, tol=None):
     100 RESIDUAL_RTOL (F2 + m g)) and s0 is on the physical branch; elsewhere it is continued in theta_p.
     """
     sol = kernels.inplane(mech, model, q)
-    status = np.full(len(q), CODE["solved"], dtype=np.int8)
     if model == "linear":
-        status[sol[:, 5] < 0] = CODE["no_equilibrium"]
-        return sol, status
+        return sol, linear_status(sol)
+    status = np.full(len(q), CODE["solved"], dtype=np.int8)
     tol = RESIDUAL_RTOL * 100 * _load_scale(mech, q[:, 1], q[:, 2]) if tol is None else tol
 
     def lost():
@@ -219,6 +235,12 @@ def _continuation(mech, q):
     return np.r_[z[:5], r, off]
 
 
+def linear_status(sol: np.ndarray) -> np.ndarray:
+    """The int8 status of linear in-plane solves (kernels.inplane's rows): no_equilibrium where
+    (25) has no real root (its discriminant, column 5, < 0)."""
+    return np.where(sol[:, 5] < 0, np.int8(CODE["no_equilibrium"]), np.int8(CODE["solved"]))
+
+
 @functools.lru_cache(maxsize=8)
 def _continuation_rootfinder(mech):
     return ca.rootfinder("elastica_continuation", "newton", build_elastica(mech).equations,
@@ -245,11 +267,15 @@ def solve_grid(mech: Mechanism, theta_s, theta_p, t0: float | None = None, *, mo
     m = m_nom if mass is None else float(mass)
     h = h_nom if com_height is None else float(com_height)
     ts1, tp1 = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (theta_s, theta_p))
-    check_pose(mech, tp1, np.array([t0]))
-    check_payload(mech, np.array([m]), np.array([h]))
-    keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
-    sol, status_p = _inplane_keys(mech, model, keys)
-    T, _, residual, worst = kernels.grid(mech, ts1, tp1, sol, t0, m, h, lengths=False)
+    check_pose(mech, tp1, t0)
+    check_payload(mech, m, h)
+    if model == "linear":
+        sol, T, _, residual, worst = kernels.linear_grid(mech, ts1, tp1, t0, m, h, lengths=False)
+        status_p = linear_status(sol)
+    else:
+        keys = np.column_stack([tp1, np.full(len(tp1), t0), np.full(len(tp1), m), np.full(len(tp1), h)])
+        sol, status_p = _inplane_keys(mech, model, keys)
+        T, _, residual, worst = kernels.grid(mech, ts1, tp1, sol, t0, m, h, lengths=False)
     return _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, residual, worst)
 
 
@@ -273,35 +299,56 @@ def _finish_grid(mech, model, ts1, tp1, t0, m, h, sol, status_p, T, residual, wo
     ns, np_ = len(ts1), len(tp1)
     n = ns * np_
     per_p = (lambda v: np.repeat(v, ns))      # noqa: E731  (the in-plane numbers belong to theta_p)
-    shared = (lambda v, dtype=float: np.broadcast_to(np.asarray(v, dtype=dtype), (n,)))  # noqa: E731
+    shared = functools.partial(shared_view, n=n)
     method = BATCH_METHOD[model]
     # only the messages of poses the in-plane solve lost quote its residual
-    lost = not (status_p == CODE["solved"]).all()
-    tol = RESIDUAL_RTOL * float(_load_scale(mech, t0, m))
+    lost = bool(status_p.any())                 # a code other than solved (0)
+    F2 = float(spring.compression_load(mech.spring, t0))
+    tol = RESIDUAL_RTOL * max(1.0, F2 + m * mech.gravity)            # _load_scale of one t0 and mass
     if n == 0 or not (worst <= tol).all():
         l = _grid_lengths(mech, ts1, tp1, sol, t0, m, h, np.zeros(np_, dtype=bool))
         return _finish(mech, model, method, np.tile(ts1, np_), per_p(tp1), shared(t0), shared(m), shared(h),
                        s0=per_p(sol[:, 0]), F1=per_p(sol[:, 1]), M=per_p(sol[:, 2]), T=T.reshape(n, 4), l=l,
                        spine_residual=per_p(sol[:, 6]), residual=residual.ravel(), status=per_p(status_p),
-                       iterations=shared(0, int), messages=(), inplane_residual=per_p(sol[:, 5]) if lost else None)
-    code_p, messages_p = _verdicts(mech, model, tp1, np.full(np_, t0), np.full(np_, m), sol[:, 0], T[:, 0],
-                                   worst, status_p, sol[:, 6], (), sol[:, 5] if lost else None)
+                       iterations=shared(0, dtype=int), messages=(),
+                       inplane_residual=per_p(sol[:, 5]) if lost else None)
+    # Every row solved (code 0), balanced (worst <= tol: its tensions are finite too), on the
+    # physical branch and away from the critical load: none of _verdicts' rules would change a
+    # code or say a word, and a grid skips its ~30 array operations (the usual workspace grid).
+    regular = (model == "linear" and not lost and far_from_buckling(mech.spring, t0)
+               and (sol[:, 0] >= -BRANCH_TOL * t0).all())
+    code_p, messages_p = (status_p, ()) if regular else _verdicts(
+        mech, model, tp1, np.array([t0]), np.array([m]), sol[:, 0], T[:, 0], worst, status_p, sol[:, 6], (),
+        sol[:, 5] if lost else None)
     messages = () if not any(messages_p) else tuple(np.repeat(np.array(messages_p, dtype=object), ns))
     dead = code_p > CODE["acceptable"]
-    rows = np.column_stack([tp1, sol[:, 0], sol[:, 1], sol[:, 2], sol[:, 6]])
-    rows[dead, 1:4] = np.nan                       # _assemble's NaN numbers of poses not a success
+    rows = np.empty((np_, 5))
+    rows[:, 0], rows[:, 1:4], rows[:, 4] = tp1, sol[:, :3], sol[:, 6]
     T = T.reshape(n, 4)
     if dead.any():
+        rows[dead, 1:4] = np.nan                   # _assemble's NaN numbers of poses not a success
         T = np.where(per_p(dead)[:, None], np.nan, T)
     status = _STATUS_NAMES[code_p]
-    status = np.broadcast_to(status[:1], (n,)) if (code_p == code_p[0]).all() else per_p(status)
-    F2 = float(spring.compression_load(mech.spring, t0))
+    status = shared(status[0], dtype=status.dtype) if (code_p == code_p[0]).all() else per_p(status)
+    t0s, ms, hs, F2s = shared_views((t0, m, h, F2), n)
     return GridSolutions.of_rows(
         ts1, rows, functools.partial(_grid_lengths, mech, ts1, tp1, sol, t0, m, h, dead),
-        model=model, method=method, limits=mech.limits, t0=shared(t0), mass=shared(m), com_height=shared(h),
-        F2=shared(F2), tensions=T, residual=residual.ravel(), status=status, iterations=shared(0, int),
+        model=model, method=method, limits=mech.limits, t0=t0s, mass=ms, com_height=hs,
+        F2=F2s, tensions=T, residual=residual.ravel(), status=status, iterations=shared(0, dtype=int),
         messages=messages, s_perp=None, twist=None, F_perp=None, M_perp=None, M_z=None, distribution="planar",
         mechanism=mech)
+
+
+def shared_view(v, n: int, dtype=float) -> np.ndarray:
+    """v as a read-only array of n equal entries, not copied (what a grid's poses share)."""
+    return shared_views((v,), n, dtype)[0]
+
+
+def shared_views(values, n: int, dtype=float) -> list[np.ndarray]:
+    """shared_view of each value, over one read-only buffer (its views are read-only too)."""
+    base = np.array(values, dtype=dtype)
+    base.flags.writeable = False
+    return [np.ndarray((n,), base.dtype, base, offset=i * base.itemsize, strides=(0,)) for i in range(len(base))]
 
 
 def _load_scale(mech, t0, mass):
@@ -371,8 +418,7 @@ BRANCH_TOL = 1e-12
 def on_branch(s0, theta_p, t0):
     """The physical branch (SPEC 2): s0 >= 0 for theta_p > 0, to BRANCH_TOL t0."""
     s0, theta_p, t0 = (np.asarray(v, dtype=float) for v in (s0, theta_p, t0))
-    with np.errstate(invalid="ignore"):
-        return (s0 >= -BRANCH_TOL * t0) | (theta_p == 0)
+    return (s0 >= -BRANCH_TOL * t0) | (theta_p == 0)            # NaN compares False, quietly
 
 
 def _closed_form_start(mech, theta_s, theta_p, t0, m, h):
@@ -403,28 +449,37 @@ def _finish(mech, model, method, ts, tp, t0s, ms, hs, *, s0, F1, M, T, l, status
 
 def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual, messages,
               inplane_residual) -> tuple[np.ndarray, tuple]:
-    """The int8 status code of every pose and the messages of those not solved (see _finish)."""
+    """The int8 status code of every pose and the messages of those not solved (see _finish).
+
+    t0s and ms are per pose, or of length one: shared by every pose (a grid's)."""
     code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
         np.array([CODE[str(v)] for v in status], dtype=np.int8)
     code_in = code.copy()
-    # Grids share one t0 and payload: evaluate the spring quantities once, not per pose.
-    same = bool(len(t0s) and (t0s == t0s[0]).all() and (ms == ms[0]).all())
-    t0_eval, m_eval = (t0s[:1], ms[:1]) if same else (t0s, ms)
-    x = np.asarray(spring.buckling_parameter(mech.spring, t0_eval), dtype=float)
-    code = np.where(x >= 2 * math.pi, CODE["buckled"], code)
+    # Grids share one t0 and payload: evaluate the spring quantities once, not per pose (as numpy
+    # scalars: a grid's verdicts cost a few array operations, not dozens).
+    same = len(t0s) == len(ms) == 1 or bool(len(t0s) and (t0s == t0s[0]).all() and (ms == ms[0]).all())
+    t0_eval, m_eval = (t0s[0], ms[0]) if same else (t0s, ms)
+    x = spring.buckling_parameter(mech.spring, t0_eval)
+    buckled = x >= 2 * math.pi
     near, warn_near = near_buckling(x)
-    code[near & (code <= CODE["acceptable"])] = CODE["singular"]
+    if np.any(buckled | near):
+        code = np.where(buckled, np.int8(CODE["buckled"]), code)
+        code[near & (code <= CODE["acceptable"])] = CODE["singular"]
     tol = RESIDUAL_RTOL * _load_scale(mech, t0_eval, m_eval)
-    bad_numbers = ~np.isfinite(residual)
-    if not np.isfinite(T).all():        # the per-pose check is slow on 10^5 rows: only when needed
-        bad_numbers |= ~np.isfinite(T).all(axis=1)
-    over = (code == CODE["solved"]) & (residual > tol)
-    if over.any():                      # the tensions' size raises the scale only where they exceed F2 + m g
-        tol = np.broadcast_to(tol, code.shape).copy()
-        tol[over] = RESIDUAL_RTOL * np.maximum(tol[over] / RESIDUAL_RTOL,
-                                               np.abs(np.asarray(T, dtype=float)[over]).max(axis=1))
-    unbalanced = (code == CODE["solved"]) & (bad_numbers | (residual > tol))
-    code[unbalanced] = CODE["singular"]
+    s0 = np.asarray(s0, dtype=float)
+    T_finite = None if np.isfinite(T).all() else np.isfinite(T).all(axis=1)   # per pose only when needed
+    balanced = residual <= tol                                                # NaN is not
+    if T_finite is not None:
+        balanced &= T_finite
+    unbalanced = ~balanced & (code == CODE["solved"])
+    if unbalanced.any():
+        over = unbalanced & (residual > tol)
+        if over.any():                  # the tensions' size raises the scale only where they exceed F2 + m g
+            tol = np.broadcast_to(tol, code.shape).copy()
+            tol[over] = RESIDUAL_RTOL * np.maximum(tol[over] / RESIDUAL_RTOL,
+                                                   np.abs(np.asarray(T, dtype=float)[over]).max(axis=1))
+            unbalanced &= ~(residual <= tol) if T_finite is None else ~(residual <= tol) | ~T_finite
+        code[unbalanced] = CODE["singular"]
     unresolved = np.zeros(len(code), bool)
     if model == "elastica":
         # A collocation that does not resolve (18) between its nodes is not a solution of (18):
@@ -433,9 +488,8 @@ def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual,
         unresolved = ~(np.asarray(spine_residual, dtype=float) <= SPINE_RTOL * F2t0) & (code <= CODE["acceptable"])
         code[unresolved] = CODE["failed"]
     # The physical branch has s0 >= 0 for theta_p > 0 (SPEC 2); far outside the workspace (theta_p
-    # near 80 deg at the prototype) the roots left are not it.
-    with np.errstate(invalid="ignore"):
-        off_branch = ~on_branch(s0, tp, t0s) & np.isfinite(np.asarray(s0, dtype=float)) & (code <= CODE["acceptable"])
+    # near 80 deg at the prototype) the roots left are not it. A NaN s0 is neither.
+    off_branch = (s0 < -BRANCH_TOL * t0s) & np.isfinite(s0) & (tp != 0) & (code <= CODE["acceptable"])
     code[off_branch] = CODE["no_equilibrium"] if model == "linear" else CODE["failed"]
     warn = (code <= CODE["acceptable"]) & warn_near
     messages = _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, tol,
@@ -472,6 +526,15 @@ def near_buckling_message(x: float) -> str:
     return f"near the buckling limit (x = {x:.9g}, critical load margin F2_cr / F2 = {(2 * math.pi / x) ** 2:.9g})"
 
 
+@functools.lru_cache(maxsize=64)
+def far_from_buckling(sp, t0: float) -> bool:
+    """Whether poses at t0 are neither buckled, singular nor warned of the critical load (the rules
+    of _verdicts that x = sqrt(F2 / beta) t0 alone decides), for a config.Spring sp."""
+    x = spring.buckling_parameter(sp, np.float64(t0))
+    near, warn = near_buckling(x)
+    return not (x >= 2 * math.pi or near or warn)
+
+
 def near_buckling(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(singular, warn) per pose from x = sqrt(F2 / beta) t0: below the critical load by less than
     BUCKLING_DELTA_MIN (relative in x: the linear spine's loads grow like 1 / delta, and rounding
@@ -500,13 +563,14 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
     if not len(explain):
         return tuple(messages)
     out = list(messages) if len(messages) == len(code) else [""] * len(code)
-    at = (lambda v, k: v[0] if len(v) == 1 else v[k])     # noqa: E731  (spring quantities are shared on grids)
+    at = (lambda v, k: v if np.ndim(v) == 0 else v[0] if len(v) == 1 else v[k])  # noqa: E731  (shared on grids)
 
     def collocation(k):
-        F2t0 = float(spring.compression_load(mech.spring, t0s[k])) * t0s[k]
+        t0k = float(at(t0s, k))
+        F2t0 = float(spring.compression_load(mech.spring, t0k)) * t0k
         return collocation_message(float(spine_residual[k]), F2t0, mech.elastica_nodes)
     for k in explain:
-        xk, t0k = float(at(x, k)), float(t0s[k])
+        xk, t0k = float(at(x, k)), float(at(t0s, k))
         near = near_buckling_message(xk)
         c = code[k]
         if c == CODE["buckled"]:
@@ -526,7 +590,7 @@ def _messages(mech, model, code, code_in, messages, tp, t0s, ms, s0, residual, t
         elif c == CODE["no_equilibrium"] and model == "linear" and inplane_residual is not None:
             why = f"no real root of (25): discriminant {float(inplane_residual[k]):.6g} < 0"
         elif c == CODE["failed"] and model == "elastica" and inplane_residual is not None:
-            key_tol = RESIDUAL_RTOL * 100 * float(_load_scale(mech, t0k, ms[k]))
+            key_tol = RESIDUAL_RTOL * 100 * float(_load_scale(mech, t0k, at(ms, k)))
             F2t0 = float(spring.compression_load(mech.spring, t0k)) * t0k
             if not float(inplane_residual[k]) <= key_tol:
                 why = (f"Newton lost the branch, also after continuation in theta_p from the straight spring: "

@@ -81,7 +81,7 @@ def test_compiled_and_vm_kernels__agree(mech):
     pp = np.column_stack([tp, np.cos(tp), np.sin(tp), sol[:, :5]])
     F2 = spring.compression_load(mech.spring, mech.t0)
     sc = np.array([mech.t0, 0.05, 0.0, mech.base_radius, mech.platform_radius, F2])
-    vm = kernels.VMLoops(kernels._pose_kernel(mech.gravity)).grid(np.cos(ts), np.sin(ts), pp, sc)
+    vm = kernels.VMLoops(*kernels.loop_functions(mech.gravity)).grid(np.cos(ts), np.sin(ts), pp, sc)
     compiled = kernels.pose_loops(mech).grid(np.cos(ts), np.sin(ts), pp, sc)
     np.testing.assert_allclose(vm[0], compiled[0], rtol=1e-13)      # tensions
     np.testing.assert_allclose(vm[1], compiled[1], rtol=1e-13)      # lengths
@@ -92,12 +92,16 @@ def test_compiled_and_vm_kernels__agree(mech):
     # A row with a number that is not finite has no worst residual: NaN, which no tolerance passes.
     pp_bad = pp.copy()
     pp_bad[2, 3] = np.nan                                                  # s0 of the third row
-    for loops in (kernels.VMLoops(kernels._pose_kernel(mech.gravity)), kernels.pose_loops(mech)):
-        worst = loops.grid(np.cos(ts), np.sin(ts), pp_bad, sc)[3]
+    residuals = []
+    for loops in (kernels.VMLoops(*kernels.loop_functions(mech.gravity)), kernels.pose_loops(mech)):
+        _, _, r, worst = loops.grid(np.cos(ts), np.sin(ts), pp_bad, sc)
         assert np.isnan(worst[2]) and np.isfinite(np.delete(worst, 2)).all()
+        residuals.append(r)
         # an empty axis is no pose, in C and in CasADi's VM (which has no map over none)
         T, l, r, worst = loops.grid(np.cos(ts[:0]), np.sin(ts[:0]), pp, sc)
         assert T.shape == (len(pp), 0, 4) and r.shape == (len(pp), 0) and (worst == 0).all()
+    # the vectorised loop's max keeps fmax's rule (a NaN component is skipped) as CasADi's does
+    np.testing.assert_allclose(residuals[1], residuals[0], rtol=1e-6, atol=1e-11, equal_nan=True)
     # Per-pose inputs (design's path): the same poses as rows, the radii varying per pose.
     TS, TP = np.meshgrid(ts, tp)
     k = np.repeat(np.arange(len(tp)), len(ts))
@@ -105,10 +109,46 @@ def test_compiled_and_vm_kernels__agree(mech):
     cols = [np.cos(TS.ravel()), np.sin(TS.ravel()), TP.ravel(), np.cos(TP.ravel()), np.sin(TP.ravel()),
             *sol[k, :5].T, np.full(k.size, mech.t0), np.full(k.size, 0.05), np.zeros(k.size), a,
             np.full(k.size, mech.platform_radius), np.full(k.size, F2)]
-    vm, compiled = kernels.VMLoops(kernels._pose_kernel(mech.gravity)).poses(cols), kernels.pose_loops(mech).poses(cols)
+    vm = kernels.VMLoops(*kernels.loop_functions(mech.gravity)).poses(cols)
+    compiled = kernels.pose_loops(mech).poses(cols)
     np.testing.assert_allclose(vm[0], compiled[0], rtol=1e-13)
     np.testing.assert_allclose(vm[1], compiled[1], rtol=1e-13)
     assert len(np.unique(compiled[1][:, 0])) == k.size          # each pose its own radius
+
+
+def test_linear_grid_in_one_call__equals_the_in_plane_solve_then_the_grid(mech):
+    # kernels.linear_grid runs the in-plane closed form and the vectorised pose loop in one C call:
+    # the same numbers, bit for bit, as the two calls it replaces, on grids with and without the
+    # layout's symmetries, with and without the lengths; and CasADi's VM agrees to rounding.
+    from neckopt import statics
+    m, h = 0.3, 0.02
+    vm = kernels.VMLoops(*kernels.loop_functions(mech.gravity))
+    q = np.array([mech.t0, m, h, mech.base_radius, mech.platform_radius, *kernels.spring_values(mech.spring)])
+    F2 = float(spring.compression_load(mech.spring, mech.t0))
+    for ns, offset in ((36, 0.0), (36, 0.1), (13, 0.0), (4, 0.0)):
+        ts = 2 * np.pi * np.arange(ns) / ns + offset
+        tp = np.radians(np.linspace(0, 30, 7))
+        keys = np.column_stack([tp, np.full(7, mech.t0), np.full(7, m), np.full(7, h)])
+        sol2, _ = statics._inplane_keys(mech, "linear", keys)
+        two = (sol2, *kernels.grid(mech, ts, tp, sol2, mech.t0, m, h))
+        one = kernels.linear_grid(mech, ts, tp, mech.t0, m, h)
+        for a, b in zip(one, two):
+            np.testing.assert_array_equal(a, b)
+        assert one[2] is not None and kernels.linear_grid(mech, ts, tp, mech.t0, m, h, lengths=False)[2] is None
+        tpc = np.column_stack([tp, np.cos(tp), np.sin(tp)])
+        for a, b in zip(vm.linear_grid(np.cos(ts), np.sin(ts), tpc, q, F2, kernels.grid_symmetry(ts)), one):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_simd_loop__translates_casadis_operations_and_refuses_others():
+    import casadi as ca
+    from neckopt.cache import CompileError
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("f", [x, y], [ca.fmax(ca.sqrt(x * x + y) / 2 - y, ca.fabs(-x))])
+    src = kernels.simd_loop(f, "f_row", (0,), {0: "out0[k] = $;"})
+    assert "#pragma omp simd" in src and "in0[k]" in src and "x1 = in1[0]" in src
+    with pytest.raises(CompileError, match="not translated"):
+        kernels.simd_loop(ca.Function("g", [x], [ca.sin(x)]), "g_row", (0,), {0: "out0[k] = $;"})
 
 
 def test_bench_quick__json_contract(tmp_path, capsys):

@@ -57,23 +57,23 @@ needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 def test_cache__second_process_compiles_nothing__warm_cache(tmp_path, monkeypatch):
     first, _ = _run(tmp_path / "c")
     second, _ = _run(tmp_path / "c")
-    assert first["compiles"] == 4          # pose kernel, two in-plane solves, the NLP
+    assert first["compiles"] == 3          # pose loops (with the linear in-plane solve), the elastica's, the NLP
     assert second["compiles"] == 0
     assert _results(second) == _results(first)
     monkeypatch.setenv("NECKOPT_CACHE", str(tmp_path / "c"))
-    assert cache.info()["kinds"] == {"inplane_elastica": 1, "inplane_linear": 1, "nlp": 1, "pose": 1}
+    assert cache.info()["kinds"] == {"inplane_elastica": 1, "nlp": 1, "pose": 1}
 
 
 @needs_gcc
 def test_cache__corrupt_library__rebuilt_not_loaded(tmp_path):
     first, _ = _run(tmp_path / "c")
     libs = sorted((tmp_path / "c").glob("*.so"))
-    assert len(libs) == 4
+    assert len(libs) == 3
     for lib in libs:                        # truncated: the checksum no longer matches
         data = lib.read_bytes()
         lib.write_bytes(data[:len(data) // 2])
     second, _ = _run(tmp_path / "c")
-    assert second["compiles"] == 4
+    assert second["compiles"] == 3
     assert _results(second) == _results(first)
     third, _ = _run(tmp_path / "c")
     assert third["compiles"] == 0
@@ -89,7 +89,7 @@ def test_cache__two_processes_fill_empty_cache__both_succeed_one_entry_each(tmp_
     a, b = (json.loads(o[0]) for o in outs)
     assert _results(a) == _results(b)
     libs = sorted((tmp_path / "c").glob("*.so"))
-    assert len(libs) == 4
+    assert len(libs) == 3
     assert all(cache._intact(lib) for lib in libs)
     assert not [p for p in (tmp_path / "c").iterdir() if p.name.startswith((".build-", ".tmp-"))]
     again, _ = _run(tmp_path / "c")
@@ -104,7 +104,7 @@ def test_clear_caches__in_process_reload_from_disk__no_c_generated__identical(tm
         before = cache.compiles()
         ts, tp = np.linspace(0, 6, 5), np.radians([4.0, 11.0])
         first = {m: solve_grid(mech, ts, tp, model=m).tensions for m in ("linear", "elastica")}
-        assert cache.compiles() - before == 3
+        assert cache.compiles() - before == 2          # the pose loops (with the linear in-plane solve), the elastica's
         cache.clear_caches()
 
         def no_codegen(*args, **kwargs):
@@ -112,7 +112,7 @@ def test_clear_caches__in_process_reload_from_disk__no_c_generated__identical(tm
         # Keyed by the serialised Functions: a warm cache loads the kernels without generating C.
         monkeypatch.setattr(ca, "CodeGenerator", no_codegen)
         second = {m: solve_grid(mech, ts, tp, model=m).tensions for m in ("linear", "elastica")}
-        assert cache.compiles() - before == 3
+        assert cache.compiles() - before == 2
         assert all(np.array_equal(first[m], second[m]) for m in first)
     finally:
         cache.clear_caches()     # nothing of this test's cache folder outlives it
@@ -208,7 +208,7 @@ def test_compiled_code__nothing_written_to_cwd__cache_elsewhere(tmp_path):
     work.mkdir()
     _run(tmp_path / "c", cwd=work)
     assert list(work.iterdir()) == []
-    assert len(list((tmp_path / "c").glob("*.so"))) == 4
+    assert len(list((tmp_path / "c").glob("*.so"))) == 3
 
 
 @needs_gcc

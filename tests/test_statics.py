@@ -265,6 +265,25 @@ def test_solve_grid__verdicts_and_messages_match_the_per_pose_path(mech):
         assert len(empty) == 0 and empty.tensions.shape == (0, 4)
 
 
+def test_solve_grid__regular_rows_skip_the_verdicts__which_would_change_nothing(mech, monkeypatch):
+    # A grid whose rows are all solved, balanced, on the branch and away from the critical load
+    # skips statics._verdicts; called on the same rows, _verdicts keeps every code and says nothing.
+    from neckopt import kernels, statics
+    from neckopt.workspace import grid_angles
+    ts, tp = grid_angles(16, 9, mech.theta_p_max)
+    m, h = mech.payload.nominal
+    sol, T, _, _, worst = kernels.linear_grid(mech, ts, tp, mech.t0, m, h)
+    code, messages = statics._verdicts(mech, "linear", tp, np.array([mech.t0]), np.array([m]), sol[:, 0], T[:, 0],
+                                       worst, statics.linear_status(sol), sol[:, 6], (), None)
+    assert not code.any() and messages == ()
+    def judged(*args):
+        raise AssertionError("judged")
+    monkeypatch.setattr(statics, "_verdicts", judged)
+    assert (statics.solve_grid(mech, ts, tp).status == "solved").all()
+    with pytest.raises(AssertionError, match="judged"):          # near the critical load they are judged
+        statics.solve_grid(near_critical(mech, 1e-3), ts, tp)
+
+
 def test_grid_solutions__lazy_fields_are_the_per_pose_numbers_and_behave_as_fields(mech):
     # A grid judged per theta_p row lays theta_s, the row numbers and the lengths out per pose on
     # first use (result.GridSolutions): they must be the per-pose path's numbers, pose by pose,
