@@ -51,6 +51,7 @@ from . import geometry, limits, model as model_mod, spring as spring_model
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
+from .statics import BRANCH_TOL
 
 VARIABLES = ("base_radius", "platform_radius") + SPRING_VARIABLES
 #: Each variable over its scale is of order one in the NLP.
@@ -331,22 +332,26 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     F2_ref = mech.spring.rate * (mech.spring.free_length - mech.t0)
     u = ca.SX.sym("u")
     qq, T, s0, F1, M, s, ds, eqs, disc = _state(mech, model, v, consts, q[0], q[1], w)
+    # The elastica's block holds the production's physical branch, s0 >= -BRANCH_TOL t0
+    # (statics.on_branch; the closed form's root is on it by construction): as rows <= 0.
+    branch = (-(s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else ca.SX(0, 1)
     measure_T = ca.sum2(T) if measure == "sum" else None
     if measure == "sum":
-        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, ca.DM.zeros(4, 1), eqs])
+        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, ca.vertcat(ca.DM.zeros(4, 1), branch), eqs])
     else:
-        node = ca.Function("node", [x, q, u, w], [q[2] * u, (T.T - u) / 10.0, eqs])
+        node = ca.Function("node", [x, q, u, w], [q[2] * u, ca.vertcat((T.T - u) / 10.0, branch), eqs])
     z = ca.SX.sym("z")
     upper = [((measure_T - z) if measure == "sum" else (T.T - z)) / 10.0] if objective == "minmax" else []
     if lim.tension_max is not None:
         upper.append((T.T - lim.tension_max) / 10.0)
     on = q[2]
     up = on * ca.vertcat(*upper) if upper else ca.SX(0, 1)
-    lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2)
+    lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2, -branch)
     slot = ca.Function("slot", [x, q, z, w], [up, on * lower, eqs])
-    spine = ca.Function("spine", [x, q, w], [on * _spine_limits(mech, qq, consts, v["wire_diameter"], v["coil_radius"],
-                                                                s0, F1, M, s, ds, v["base_radius"],
-                                                                v["platform_radius"]), eqs])
+    spine = ca.Function("spine", [x, q, w], [on * ca.vertcat(_spine_limits(mech, qq, consts, v["wire_diameter"],
+                                                                           v["coil_radius"], s0, F1, M, s, ds,
+                                                                           v["base_radius"], v["platform_radius"]),
+                                                             -branch), eqs])
     qc = ca.SX.sym("qc", 5 + len(PAIRS))
     qq_c, _, s0_c, _, _, _, _, eqs_c, _ = _state(mech, model, v, consts, qc[0], qc[1], w)
     pairs = ca.Function("pairs", [x, qc, w], [qc[2] * _cable_pair(mech, qq_c, s0_c, v["base_radius"],
@@ -455,6 +460,8 @@ class CodesignResult:
     #: min-max: the largest measure the continuous worst-pose search found at the design (N)
     continuous_value: float = math.nan
     model: str = "linear"                           # the spine model of the NLP and of the checks
+    #: the cable-distance cuts the NLP held: (theta_s, theta_p, pair one-hot, s, t) each
+    cable_cuts: tuple = ()
 
     @property
     def success(self) -> bool:
@@ -648,7 +655,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     sp_ = space(mech)
     start = start_values(mech)
     active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max), (math.pi / 8, mech.theta_p_max)]
-    first, begun, iterations = start, "", 0
+    first, begun, iterations, cable_active = start, "", 0, []
     if model != "linear":
         # The linear co-design is fast and its optimum close: the elastica's NLP (a block of
         # unknowns per pose, in CasADi's VM) starts from its design and its active poses.
@@ -657,6 +664,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         if lin.success:
             first = lin.variables
             active = list(dict.fromkeys([*active, *lin.active_poses]))[:CAPACITY]
+            cable_active = list(lin.cable_cuts)
         else:
             begun = f" (from the config's design: the linear co-design to start from {lin.status})"
     x0 = np.array([min(max(first[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
@@ -668,7 +676,6 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         qs, qp, weights = quadrature(mech, 16, 16)
     n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
     prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model)
-    cable_active = []
     rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[5], block_size(mech, model),
@@ -761,7 +768,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         status, message, iterations, rounds, round(time.perf_counter() - t_start, 3),
         tuple(dict.fromkeys([*active, *spine_active, *((c[0], c[1]) for c in cable_active)])),
         limits_at(at, model, None, at.base_radius, at.platform_radius),
-        _binding(mech, sp_, values, sols) if solved else (), start, continuous_value, model)
+        _binding(mech, sp_, values, sols) if solved else (), start, continuous_value, model,
+        tuple(tuple(c) for c in cable_active))
 
 
 # --- the co-design study: the config's design, the anchors-only optimum, the co-design --------

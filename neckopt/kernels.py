@@ -268,10 +268,13 @@ void neckopt_linear_grid(long long ns, long long np, const double* cs, const dou
   }
 }
 
-/* Arbitrary poses: every input given per pose (`in` is 16 x n, row-major: one input per row). */
+/* Arbitrary poses: every input given per pose (`in` is 16 x n, row-major: one input per row), by
+   CasADi's function pose by pose, ~5x the vectorised loop's time a pose: a thread team pays from
+   fewer poses on. */
+#define POSES_PARALLEL_MIN 4096
 void neckopt_poses(long long n, const double* in, double* T, double* l, double* r) {
   long long k;
-  #pragma omp parallel for schedule(static) if (n >= PARALLEL_MIN)
+  #pragma omp parallel for schedule(static) if (n >= POSES_PARALLEL_MIN)
   for (k = 0; k < n; ++k) {
     KERNEL_MEMORY
     long long i;
@@ -575,14 +578,14 @@ def grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, sol: np.ndar
 def linear_grid(mech: Mechanism, theta_s: np.ndarray, theta_p: np.ndarray, t0: float, m: float, h: float,
                 lengths: bool = True):
     """The linear spine's grid at the config's radii: inplane's sol (NP x 7) of each theta_p and
-    grid's T, l, residual and worst from it, in one compiled call (the same numbers as the two)."""
-    tp = np.asarray(theta_p, dtype=float)
+    grid's T, l, residual and worst from it, in one compiled call (the same numbers as the two, to
+    the compiler's contraction of products and sums)."""
+    tp, ts = np.asarray(theta_p, dtype=float), np.asarray(theta_s, dtype=float)
     tpc = np.empty((len(tp), 3))
     tpc[:, 0], tpc[:, 1], tpc[:, 2] = tp, np.cos(tp), np.sin(tp)
     q = np.array([t0, m, h, mech.base_radius, mech.platform_radius, *spring_values(mech.spring)], dtype=float)
-    return pose_loops(mech).linear_grid(np.cos(theta_s), np.sin(theta_s), tpc, q,
-                                        float(spring.compression_load(mech.spring, t0)), grid_symmetry(theta_s),
-                                        lengths)
+    return pose_loops(mech).linear_grid(np.cos(ts), np.sin(ts), tpc, q, float(spring.compression_load(mech.spring, t0)),
+                                        grid_symmetry(ts), lengths)
 
 
 #: How close the grid's angles must be to their images under the layout's symmetries for the

@@ -73,10 +73,10 @@ def resolve_method(model: str, method: str | None) -> str:
 
 
 def _extent(x, empty: float) -> tuple[float, float]:
-    """(min, max) of a float or an array (`empty` for both where it has no entries); a NaN
+    """(min, max) of a number or an array (`empty` for both where it has no entries); a NaN
     carries through, so no range check passes it."""
-    if isinstance(x, float):
-        return x, x
+    if isinstance(x, (float, int)):
+        return float(x), float(x)
     return x.min(initial=empty), x.max(initial=empty)
 
 
@@ -85,6 +85,7 @@ def check_pose(mech: Mechanism, theta_p: np.ndarray, t0) -> None:
     array or one float."""
     lo, hi = _extent(theta_p, 0.0)
     if not (lo >= 0 and hi < math.pi / 2):
+        theta_p = np.atleast_1d(theta_p)
         bad = ~((theta_p >= 0) & (theta_p < math.pi / 2))
         raise InputError(f"theta_p = {math.degrees(theta_p[bad][0]):g} deg: expected 0 <= theta_p < 90 deg")
     l0 = mech.spring.free_length
@@ -452,8 +453,8 @@ def _verdicts(mech, model, tp, t0s, ms, s0, T, residual, status, spine_residual,
     """The int8 status code of every pose and the messages of those not solved (see _finish).
 
     t0s and ms are per pose, or of length one: shared by every pose (a grid's)."""
-    code = np.asarray(status) if np.asarray(status).dtype == np.int8 else \
-        np.array([CODE[str(v)] for v in status], dtype=np.int8)
+    code = np.array(status, dtype=np.int8) if np.asarray(status).dtype == np.int8 else \
+        np.array([CODE[str(v)] for v in status], dtype=np.int8)          # a copy: the caller's is kept
     code_in = code.copy()
     # Grids share one t0 and payload: evaluate the spring quantities once, not per pose (as numpy
     # scalars: a grid's verdicts cost a few array operations, not dozens).

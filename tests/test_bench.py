@@ -118,7 +118,7 @@ def test_compiled_and_vm_kernels__agree(mech):
 
 def test_linear_grid_in_one_call__equals_the_in_plane_solve_then_the_grid(mech):
     # kernels.linear_grid runs the in-plane closed form and the vectorised pose loop in one C call:
-    # the same numbers, bit for bit, as the two calls it replaces, on grids with and without the
+    # the same numbers as the two calls it replaces, on grids with and without the
     # layout's symmetries, with and without the lengths; and CasADi's VM agrees to rounding.
     from neckopt import statics
     m, h = 0.3, 0.02
@@ -132,8 +132,8 @@ def test_linear_grid_in_one_call__equals_the_in_plane_solve_then_the_grid(mech):
         sol2, _ = statics._inplane_keys(mech, "linear", keys)
         two = (sol2, *kernels.grid(mech, ts, tp, sol2, mech.t0, m, h))
         one = kernels.linear_grid(mech, ts, tp, mech.t0, m, h)
-        for a, b in zip(one, two):
-            np.testing.assert_array_equal(a, b)
+        for a, b in zip(one, two):                 # (bit for bit here; gcc may contract differently)
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
         assert one[2] is not None and kernels.linear_grid(mech, ts, tp, mech.t0, m, h, lengths=False)[2] is None
         tpc = np.column_stack([tp, np.cos(tp), np.sin(tp)])
         for a, b in zip(vm.linear_grid(np.cos(ts), np.sin(ts), tpc, q, F2, kernels.grid_symmetry(ts)), one):
@@ -144,9 +144,12 @@ def test_simd_loop__translates_casadis_operations_and_refuses_others():
     import casadi as ca
     from neckopt.cache import CompileError
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    f = ca.Function("f", [x, y], [ca.fmax(ca.sqrt(x * x + y) / 2 - y, ca.fabs(-x))])
+    f = ca.Function("f", [x, y], [ca.fmax(ca.sqrt(x * x + y) / 2 - y, -x) + 2 * y + ca.fabs(x)])
+    ops = {f.instruction_id(k) for k in range(f.n_instructions())}
+    assert {ca.OP_SQ, ca.OP_SQRT, ca.OP_DIV, ca.OP_FMAX, ca.OP_FABS, ca.OP_NEG, ca.OP_TWICE} <= ops
     src = kernels.simd_loop(f, "f_row", (0,), {0: "out0[k] = $;"})
     assert "#pragma omp simd" in src and "in0[k]" in src and "x1 = in1[0]" in src
+    assert "(2.*w" in src and "(-w" in src and "NECKOPT_FMAX(w" in src and "sqrt(w" in src
     with pytest.raises(CompileError, match="not translated"):
         kernels.simd_loop(ca.Function("g", [x], [ca.sin(x)]), "g_row", (0,), {0: "out0[k] = $;"})
 

@@ -186,6 +186,26 @@ def test_elastica_codesign__judged_by_the_production_elastica(mech, optimum):
     assert lin_ok and lin_value >= res.value * (1 - 1e-7)
 
 
+def test_elastica_average_codesign__the_production_elastica_quadrature(mech):
+    """The min-average co-design under the elastica (256 quadrature nodes, each a block of the
+    NLP): its value is the 16 x 16 quadrature of the production elastica at the design, its blocks
+    stay on the physical branch, every limit holds, and the linear min-average optimum judged by
+    the elastica's quadrature is no better."""
+    from neckopt.design import measure_of, quadrature
+    res = codesign.codesign(mech, "average", "max", model="elastica")
+    assert res.success, res.message
+    qs, qp, w = quadrature(mech, 16, 16)
+
+    def average(values):
+        s = statics.solve_poses(codesign.mechanism_of(mech, values, True), qs, qp, model="elastica")
+        assert s.success.all() and (s.s0 >= 0).all()
+        return float(measure_of(s.tensions, "max") @ w)
+    assert average(res.variables) == pytest.approx(res.value, rel=1e-8)
+    assert _evaluate(mech, res.variables, model="elastica")[1]
+    lin = codesign.codesign(mech, "average", "max")
+    assert lin.success and average(lin.variables) >= res.value * (1 - 1e-8)
+
+
 def test_anchors_only_matches_the_radii_design(mech):
     """With the config's spring the co-design is design.py's min-max over (a, b): two codes agree
     (both take the maximum over the check grid's 46 x 40 poses refined by the local search between
@@ -276,6 +296,8 @@ def test_cable_distance_sets_the_optimum_and_holds_by_brute_force(mech):
     assert abs((margin[k] + 0.045) - brute) <= 1e-7
     smaller = at.replace(base_radius=at.base_radius * 0.999, platform_radius=at.platform_radius * 0.999)
     assert np.nanmin(statics.solve_poses(smaller, ts, tp).margins.cable_distance) < 0
+    # the cuts the NLP held (a co-design under the elastica starts with them): one pair each
+    assert res.cable_cuts and all(len(c) == 4 + len(codesign.PAIRS) and sum(c[2:-2]) == 1 for c in res.cable_cuts)
 
 
 def test_cables_no_design_keeps_apart_are_a_failed_codesign(mech):
