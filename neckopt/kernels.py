@@ -27,6 +27,7 @@ import dataclasses
 import functools
 import math
 import threading
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -333,6 +334,18 @@ def simd_loop(f: ca.Function, name: str, per_item: tuple, stores: dict) -> str:
             + "\n    ".join(body) + "\n  }\n}\n")
 
 
+def call_loop(f: ca.Function, name: str, per_item: tuple, outs: tuple) -> str:
+    """simd_loop's function (same name and arguments: the outputs `outs`, each item's values
+    contiguous) calling f's generated C (KERNEL) item by item: where simd_loop cannot translate f."""
+    ins = ", ".join(f"const double* in{i}" for i in range(f.n_in()))
+    args = "".join(f"    arg[{i}] = in{i}" + (" + k" if i in per_item else "") + ";\n" for i in range(f.n_in()))
+    res = "".join(f"    res[{o}] = " + (f"out{o} + {f.nnz_out(o)} * k" if o in outs else "0") + ";\n"
+                  for o in range(f.n_out()))
+    return (f"static void {name}(long long n, {ins}, " + ", ".join(f"double* out{o}" for o in outs)
+            + ") {\n  KERNEL_MEMORY\n  long long k;\n  for (k = 0; k < n; ++k) {\n" + args + res
+            + "    KERNEL(arg, res, iw, w, 0);\n  }\n}\n")
+
+
 class PoseLoops:
     """The pose kernel in C loops: no copies of the per-theta_p inputs (which CasADi's map with
     non-repeated inputs makes) and no per-pose Python; beside it the linear spine's in-plane
@@ -340,10 +353,16 @@ class PoseLoops:
 
     def __init__(self, kernel: ca.Function, inplane: ca.Function):
         grid = [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 4 + [_PTR, _OptionalPtr, _PTR, _PTR, ctypes.c_longlong]
-        loops = _SIMD_PRELUDE + "".join(
-            simd_loop(kernel, name, (0, 1), {o: f"out{o}[4 * k + {{j}}] = $;" if o < 2 else "out2[k] = $;"
-                                             for o in outs})
-            for name, outs in (("pose_row_l", (0, 1, 2)), ("pose_row", (0, 2)))) + _POSE_LOOPS
+        rows = (("pose_row_l", (0, 1, 2)), ("pose_row", (0, 2)))
+        try:
+            loops = _SIMD_PRELUDE + "".join(
+                simd_loop(kernel, name, (0, 1), {o: f"out{o}[4 * k + {{j}}] = $;" if o < 2 else "out2[k] = $;"
+                                                 for o in outs}) for name, outs in rows)
+        except cache.CompileError as err:
+            # CasADi's own C, pose by pose: slower, still compiled
+            warnings.warn(f"neckopt: {err}; the pose loops call the kernel pose by pose", RuntimeWarning, stacklevel=2)
+            loops = "".join(call_loop(kernel, name, (0, 1), outs) for name, outs in rows)
+        loops += _POSE_LOOPS
         self.lib = _compiled("pose", kernel, loops, POSE_PARALLEL_MIN, {
             "neckopt_grid": grid,
             "neckopt_linear_grid": [ctypes.c_longlong, ctypes.c_longlong] + [_PTR] * 4 + [ctypes.c_double, _PTR]

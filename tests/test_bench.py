@@ -154,6 +154,29 @@ def test_simd_loop__translates_casadis_operations_and_refuses_others():
         kernels.simd_loop(ca.Function("g", [x], [ca.sin(x)]), "g_row", (0,), {0: "out0[k] = $;"})
 
 
+def test_pose_loops__kernel_simd_loop_cannot_translate__compiled_pose_by_pose__same_numbers(mech, tmp_path,
+                                                                                           monkeypatch):
+    # A kernel simd_loop refuses (a future CasADi's operation) still runs compiled: CasADi's own C
+    # pose by pose, with a warning, and the same numbers.
+    from neckopt.cache import CompileError
+
+    def refuse(f, *args):
+        raise CompileError(f"simd_loop({f.name()}): operation 99 not translated")
+    monkeypatch.setenv("NECKOPT_CACHE", str(tmp_path))
+    monkeypatch.setattr(kernels, "simd_loop", refuse)
+    with pytest.warns(RuntimeWarning, match="pose by pose"):
+        loops = kernels.PoseLoops(*kernels.loop_functions(mech.gravity))
+    ts, tp = grid_angles(36, 5, mech.theta_p_max)
+    tpc = np.column_stack([tp, np.cos(tp), np.sin(tp)])
+    q = np.array([mech.t0, 0.3, 0.02, mech.base_radius, mech.platform_radius, *kernels.spring_values(mech.spring)])
+    F2 = float(spring.compression_load(mech.spring, mech.t0))
+    for symmetry in (0, 2):
+        got = loops.linear_grid(np.cos(ts), np.sin(ts), tpc, q, F2, symmetry)
+        want = kernels.pose_loops(mech).linear_grid(np.cos(ts), np.sin(ts), tpc, q, F2, symmetry)
+        for a, b in zip(got, want):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-12)
+
+
 def test_bench_quick__json_contract(tmp_path, capsys):
     out = tmp_path / "bench.md"
     code = main(["bench", "--quick", "--json", "--out", str(out)])
