@@ -316,7 +316,7 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     """SX Functions of one pose, mapped over the NLP's poses, each with the pose's block w (the
     elastica's unknowns, _state; empty for the linear closed form) as last input and its equations
     (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
-    epigraph rows <= 0); `slot` (x, q = (theta_s, theta_p, on), z, w) -> (rows <= 0, rows >= 0):
+    rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s, theta_p, on), z, w) -> (rows <= 0, rows >= 0):
     the min-max epigraph, the tension limits, the equilibrium; `spine` (x, q, w) -> rows >= 0: the
     spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair[6] one-hot, s, t),
     w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
@@ -337,7 +337,7 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     branch = (-(s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else ca.SX(0, 1)
     measure_T = ca.sum2(T) if measure == "sum" else None
     if measure == "sum":
-        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, ca.vertcat(ca.DM.zeros(4, 1), branch), eqs])
+        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, branch, eqs])
     else:
         node = ca.Function("node", [x, q, u, w], [q[2] * u, ca.vertcat((T.T - u) / 10.0, branch), eqs])
     z = ca.SX.sym("z")
@@ -403,7 +403,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
         uo = z.T if measure == "max" else ca.MX.zeros(1, n_obj)
         terms, rows, eqs = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo, W[0])
         f = ca.sum2(terms)
-        if measure == "max":
+        if rows.numel():                # the epigraph of T_max, the elastica's branch
             add(rows, -np.inf, 0.0)
         add(eqs, 0.0, 0.0)
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T

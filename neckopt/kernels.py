@@ -221,6 +221,12 @@ static double quarter_row(long long nq, const double* cs, const double* ss, cons
   return row_inputs_worst(w_j, pp);
 }
 
+/* One row with the grid's symmetry (grid_symmetry: 0 none, 1 the quarter turn, 2 with the mirror). */
+static double grid_row(long long ns, const double* cs, const double* ss, const double* pp, const double* sc,
+                       double* T, double* l, double* r, long long symmetry) {
+  return symmetry ? quarter_row(ns / 4, cs, ss, pp, sc, T, l, r, symmetry == 2) : full_row(ns, cs, ss, pp, sc, T, l, r);
+}
+
 /* Poses the kernel evaluates on a grid with `symmetry` (one in 4 or 8 of them with symmetry): the
    vectorised kernel takes ~15 ns a pose, so a thread team, whose start after a pause costs
    ~0.1 ms, pays only on large grids. */
@@ -237,9 +243,7 @@ void neckopt_grid(long long ns, long long np, const double* cs, const double* ss
   #pragma omp parallel for schedule(static) if (evaluated(ns, np, symmetry) >= PARALLEL_MIN)
   for (j = 0; j < np; ++j) {
     long long n = j * ns;
-    double* lj = l ? l + 4 * n : 0;
-    worst[j] = symmetry ? quarter_row(ns / 4, cs, ss, pp + 8 * j, sc, T + 4 * n, lj, r + n, symmetry == 2)
-                        : full_row(ns, cs, ss, pp + 8 * j, sc, T + 4 * n, lj, r + n);
+    worst[j] = grid_row(ns, cs, ss, pp + 8 * j, sc, T + 4 * n, l ? l + 4 * n : 0, r + n, symmetry);
   }
 }
 
@@ -255,7 +259,6 @@ void neckopt_linear_grid(long long ns, long long np, const double* cs, const dou
     INPLANE_MEMORY
     long long i, n = j * ns;
     double key[INPLANE_N_IN], pp[8], sc[6];
-    double* lj = l ? l + 4 * n : 0;
     key[0] = tpc[3 * j];
     for (i = 1; i < INPLANE_N_IN; ++i) key[i] = q[i - 1];
     in_arg[0] = key; in_res[0] = sol + 7 * j;
@@ -264,8 +267,7 @@ void neckopt_linear_grid(long long ns, long long np, const double* cs, const dou
     for (i = 0; i < 5; ++i) pp[3 + i] = sol[7 * j + i];
     for (i = 0; i < 5; ++i) sc[i] = q[i];
     sc[5] = F2;
-    worst[j] = symmetry ? quarter_row(ns / 4, cs, ss, pp, sc, T + 4 * n, lj, r + n, symmetry == 2)
-                        : full_row(ns, cs, ss, pp, sc, T + 4 * n, lj, r + n);
+    worst[j] = grid_row(ns, cs, ss, pp, sc, T + 4 * n, l ? l + 4 * n : 0, r + n, symmetry);
   }
 }
 

@@ -206,6 +206,26 @@ def test_elastica_average_codesign__the_production_elastica_quadrature(mech):
     assert lin.success and average(lin.variables) >= res.value * (1 - 1e-8)
 
 
+@pytest.mark.parametrize("measure", ["max", "sum"])
+def test_elastica_nlp__every_pose_block_holds_the_physical_branch(mech, measure):
+    # A row s0 / t0 + BRANCH_TOL >= 0 per elastica block, at the objective nodes (both measures)
+    # and in the slots; the linear closed form's NLP has none (its root is on the branch).
+    sp_ = codesign.space(mech)
+    node, slot, spine, _, _, init = codesign._slot_functions(mech, sp_, "average", measure, "elastica")
+    assert node.size1_out(1) == (5 if measure == "max" else 1)
+    lin_node = codesign._slot_functions(mech, sp_, "average", measure, "linear")[0]
+    assert lin_node.size1_out(1) == (4 if measure == "max" else 0)
+    x = [mech.base_radius / 0.01, mech.platform_radius / 0.01, *(codesign.start_values(mech)[n] / codesign.SCALE[n]
+                                                                  for n in sp_.free[2:])]
+    q = [0.3, 0.2, 1.0]
+    w = init(x, q)
+    s0 = float(w[0]) * 0.1 * mech.t0                       # the block's scaling of s0
+    assert float(node(x, q, 0.0, w)[1][-1]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
+    assert float(slot(x, q, 0.0, w)[1][-1]) == pytest.approx(s0 / mech.t0 + codesign.BRANCH_TOL, rel=1e-12)
+    sizes = [codesign._problem(mech, sp_, "average", measure, n, 2, 1, 0, "elastica").lbg.size for n in (2, 3)]
+    assert sizes[1] - sizes[0] == node.size1_out(1) + codesign.block_size(mech, "elastica")
+
+
 def test_anchors_only_matches_the_radii_design(mech):
     """With the config's spring the co-design is design.py's min-max over (a, b): two codes agree
     (both take the maximum over the check grid's 46 x 40 poses refined by the local search between
