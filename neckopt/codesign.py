@@ -316,8 +316,9 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     """SX Functions of one pose, mapped over the NLP's poses, each with the pose's block w (the
     elastica's unknowns, _state; empty for the linear closed form) as last input and its equations
     (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
-    rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s, theta_p, on), z, w) -> (rows <= 0, rows >= 0):
-    the min-max epigraph, the tension limits, the equilibrium; `spine` (x, q, w) -> rows >= 0: the
+    rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s,
+    theta_p, on), z, w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the
+    equilibrium (the elastica's branch); `spine` (x, q, w) -> rows >= 0: the
     spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair[6] one-hot, s, t),
     w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
     `init` (x, q) -> w: a block's start (the linear solution and profile)."""
