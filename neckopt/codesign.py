@@ -16,12 +16,16 @@ The objective is the paper's (T_sum or T_max; min-max over the workspace or its 
 same Gauss-Legendre quadrature as design.py) with the linear spine in closed form (model.closed_form,
 the spring's constants symbolic, so IPOPT has exact derivatives) or the elastica (each pose of the
 NLP a block of unknowns, the collocated (18) and the in-plane balance as its equations, the spring
-symbolic: _elastica_block; started from the linear co-design's optimum), on the paper's layout
-with the planar distribution. Every limit of neckopt/limits.py is a constraint at the poses in the active
-set: tensions in [tension_min, tension_max]; the clearance at SAMPLES + 1 points of the centreline
-per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the curve between
-them); the Wahl-corrected stress and the gap between coils on both sides of the bend at the same
-points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d within
+symbolic; started from the linear co-design's optimum), on the paper's layout with the planar
+distribution; on any other layout the general linear spine of SPEC 5, each pose a block held to
+the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system (its design quadrature
+and check grid design.py's general ones, over one period of the layout). The poses' physics is
+codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
+set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
+the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
+curve between them); the Wahl-corrected stress and the gap between coils on both sides of the
+bend (in 3D: the bending moment's magnitude) at the same points (with STRESS_ALLOWANCE); the
+buckling margin; the spring index D / d within
 `design.spring_index_bounds`. The active set is found by the exchange method: after each solve the
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
@@ -47,7 +51,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import geometry, limits, model as model_mod, spring as spring_model
+from . import limits
+from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
+                            init_block, pairs, state)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
@@ -57,15 +63,6 @@ VARIABLES = ("base_radius", "platform_radius") + SPRING_VARIABLES
 #: Each variable over its scale is of order one in the NLP.
 SCALE = {"base_radius": 0.01, "platform_radius": 0.01, "wire_diameter": 0.001, "coil_radius": 0.01,
          "active_coils": 1.0, "free_length": 0.01, "t0": 0.01}
-#: Points of the centreline per pose at which the NLP imposes the spine's limits.
-SAMPLES = 64
-#: The clearance between the NLP's points: the distance to a segment varies between points h apart
-#: by at most h^2 (1/d + kappa) / 8 -- 2.4e-6 m at the prototype's bounds (h = 1.6 mm, d >= 2 cm,
-#: kappa <= 15 /m); asked for on top of the limit, so the smooth centreline meets it.
-CLEARANCE_ALLOWANCE = 5e-6
-#: Relative allowance for the stress and the coil gap between the points (their profiles are
-#: smooth, with relative variation (k h)^2 / 8 < 1e-4 at k = sqrt(F2 / beta) < 50 /m).
-STRESS_ALLOWANCE = 1e-4
 #: Weight (N) of the tie-break by the spring's wire volume (relative to the config's).
 TIE_BREAK = 1e-6
 #: Poses the NLP holds for its tensions (the min-max epigraph and the tension limits) and for the
@@ -74,11 +71,6 @@ CAPACITY = 24
 SPINE_SLOTS = 6
 #: Poses at which the NLP holds the cable-cable distance (rows at the check's closest points).
 CABLE_SLOTS = 6
-#: Asked for on top of limits.cable_diameter (m): the rows hold the distance at fixed closest
-#: points, which overestimates the segments' distance at the next design by second-order terms.
-CABLE_ALLOWANCE = 1e-6
-#: The pairs (i, j), i < j, of the paper's four cables.
-PAIRS = tuple(zip(*np.triu_indices(4, 1)))
 #: The NLPs run in CasADi's VM: compiling them (gcc on a large generated Hessian) took over 10
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
@@ -87,6 +79,10 @@ OBJECTIVES = ("minmax", "average")
 MODELS = ("linear", "elastica")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
+#: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
+#: the start's basin for another local minimum (hex60's min-max T_sum: 69.528 N for 69.488 N;
+#: tri120's average T_sum: 68.809 N for 68.804 N).
+_GENERAL = {"ipopt.mu_init": 1e-5}
 _IPOPT = {"ipopt.tol": 1e-10, "ipopt.max_iter": 500, "ipopt.bound_relax_factor": 0.0,
           "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "expand": True}
 
@@ -106,10 +102,6 @@ class Space:
 
 def space(mech: Mechanism) -> Space:
     """The co-design variables of a config (InputError where the config cannot be co-designed)."""
-    if not mech.is_paper_layout:
-        raise InputError(f"{mech.source}: design.*_bounds of the spring: co-design is implemented for "
-                         "the paper's four-cable layout (SPEC 2's closed form); this layout has "
-                         f"{mech.n_cables} cables")
     sp = mech.spring
     start = start_values(mech)
     bounds = {"base_radius": mech.base_radius_bounds, "platform_radius": mech.platform_radius_bounds,
@@ -155,139 +147,12 @@ def mechanism_of(mech: Mechanism, v: dict, spring_free: bool) -> Mechanism:
         K, l0, h0, _, _ = spring_constants(sp, v, True)
         sp = dataclasses.replace(sp, free_length=l0, pitch=h0, coil_radius=v["coil_radius"],
                                  wire_diameter=v["wire_diameter"], rate=K)
+    # A per-cable radius list scales with its mean (the design's a, b: general.layout_of).
+    scaled = lambda radii, new, old: None if radii is None else tuple(r * new / old for r in radii)
     return mech.replace(base_radius=v["base_radius"], platform_radius=v["platform_radius"], t0=v["t0"],
+                        base_radii=scaled(mech.base_radii, v["base_radius"], mech.base_radius),
+                        platform_radii=scaled(mech.platform_radii, v["platform_radius"], mech.platform_radius),
                         spring=sp, spring_bounds=())
-
-
-@functools.lru_cache(maxsize=4)
-def _pose_function(gravity: float) -> ca.Function:
-    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, S, delta, disc: (23)-(25) symbolic
-    in the spring, from model.parametric's closed form."""
-    specs = model_mod.parametric(gravity)
-    ins, (s0, F1, M, S, delta, disc), _, _ = specs["linear_inplane"]
-    spring_syms = ins[len(model_mod.INPLANE):]
-    t_ins, (Tl, _), _, _ = specs["tensions"]
-    theta_s, s0_, S_, delta_ = t_ins[0], t_ins[3], t_ins[4], t_ins[5]
-    pose = [theta_s, *ins[:len(model_mod.INPLANE)]]           # model.POSE's order
-    T = ca.substitute(Tl, ca.vertcat(s0_, S_, delta_), ca.vertcat(s0, S, delta))
-    return ca.Function("codesign_pose", [ca.vertcat(*pose), ca.vertcat(*spring_syms)],
-                       [T, s0, F1, M, S, delta, disc], ["q", "spring"], ["T", "s0", "F1", "M", "S", "delta", "disc"])
-
-
-@functools.lru_cache(maxsize=4)
-def _elastica_block(gravity: float, n: int, F0: float, L0: float) -> tuple[ca.Function, ca.Function]:
-    """The elastica's pose block, the spring symbolic: `block` (w, q[7], spring[3]) -> (equations,
-    T[1x4], s0, F1, M, s, s' at the SAMPLES + 1 points of [0, t0]) and `start` (q, spring) -> w.
-
-    w = zeta of model.build_elastica (s0, F1, M, S, delta and the profile at the n + 1 Chebyshev
-    nodes, z = scale * zeta with the config's F0 = K (l0 - t0) and L0 = t0): its square system,
-    the in-plane balance (model.parametric's) and (18) collocated (spring.elastica_residual), over
-    F0; the centreline by the nodes' interpolant; started from the linear closed form and its
-    profile (20), as the production solve is."""
-    scale = ca.DM([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
-    w, q, spr = ca.SX.sym("w", n + 6), ca.SX.sym("q", 7), ca.SX.sym("spring", 3)
-    z = w * scale
-    theta_s, theta_p, t0, m, h, a, b = (q[i] for i in range(7))
-    K, l0, beta0 = spr[0], spr[1], spr[2]
-    F2, beta = K * (l0 - t0), beta0 * t0 / l0
-    s0, F1, M, S, delta, nodes = z[0], z[1], z[2], z[3], z[4], z[5:]
-    planar = model_mod.parametric_function("inplane_equations", gravity)(
-        theta_p, t0, m, h, a, b, s0, F1, M, S, delta, K, l0, beta0)
-    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0,
-                     spring_model.elastica_residual(nodes, M, F1, s0, F2, beta, t0, theta_p, n)) / F0
-    T, _ = model_mod.parametric_function("tensions", gravity)(theta_s, theta_p, t0, s0, S, delta, a, b, K, l0, beta0)
-    L = spring_model.interpolation_matrix(n, np.linspace(0.0, 1.0, SAMPLES + 1))
-    shape = (ca.DM(L) @ nodes).T, (ca.DM(L @ spring_model.chebyshev_differentiation(n)) @ nodes).T / t0
-    block = ca.Function("codesign_elastica", [w, q, spr], [eqs, T, s0, F1, M, *shape])
-    _, s0_l, F1_l, M_l, S_l, delta_l, _ = _pose_function(gravity).call([q, spr])
-    profile = spring_model.linear_profile(ca.DM(spring_model.chebyshev_nodes(n)) * t0, M_l, F1_l, s0_l, F2, beta, t0)
-    start = ca.Function("codesign_elastica_start", [q, spr],
-                        [ca.vertcat(s0_l, F1_l, M_l, S_l, delta_l, profile) / scale])
-    return block, start
-
-
-def _elastica_args(mech: Mechanism) -> tuple:
-    return (mech.gravity, mech.elastica_nodes, float(spring_model.compression_load(mech.spring, mech.t0)), mech.t0)
-
-
-def block_size(mech: Mechanism, model: str) -> int:
-    """Unknowns of one pose's block in the NLP: none for the linear closed form, the elastica's zeta."""
-    return 0 if model == "linear" else mech.elastica_nodes + 6
-
-
-def _state(mech, model, v, consts, ts, tp, w):
-    """At the pose (theta_s, theta_p) of the design v: q, T (1 x 4), s0, F1, M, the centreline
-    (s, s') at the SAMPLES + 1 points of [0, t0], the block's equations in w (elastica; none for
-    the linear closed form) and the rows >= 0 of the closed form (a real root of (25); none for
-    the elastica)."""
-    K, l0, h0, beta0, _ = consts
-    m, h = mech.payload.nominal
-    t0 = v["t0"]
-    q = ca.vertcat(ts, tp, t0, m, h, v["base_radius"], v["platform_radius"])
-    spr = ca.vertcat(K, l0, beta0)
-    if model == "elastica":
-        eqs, T, s0, F1, M, s, ds = _elastica_block(*_elastica_args(mech))[0].call([w, q, spr])
-        return q, T, s0, F1, M, s, ds, eqs, ca.SX(0, 1)
-    T, s0, F1, M, _, _, disc = _pose_function(mech.gravity).call([q, spr])
-    t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
-    s, ds = spring_model.linear_shape(t, M, F1, s0, K * (l0 - t0), beta0 * t0 / l0, t0)
-    return q, T, s0, F1, M, s, ds, ca.SX(0, 1), disc
-
-
-def _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, a, b):
-    """The limits at one pose as constraint rows g >= 0 (m, Pa / scale, m): clearance at the
-    points, stress and coil gap on both sides, in the limits.py definitions (module docstring);
-    s, ds: the centreline and its slope at the SAMPLES + 1 points of [0, t0]."""
-    sp, lim = mech.spring, mech.limits
-    K, l0, h0, beta0, _ = consts
-    theta_s, t0 = q[0], q[2]
-    F2 = K * (l0 - t0)
-    t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
-    moment = M + F2 * (s0 - s) + F1 * (t0 - t)
-    axial = (F2 - F1 * ds) / ca.sqrt(1 + ds ** 2)
-    e_s, _, _ = geometry.bending_frame(theta_s)
-    pts = ca.vertcat(e_s[0] * s, e_s[1] * s, t)                        # 3 x S+1
-    rows = []
-    base, top = _cable_ends(q, s0, a, b)
-    need = r + d / 2 + lim.clearance + CLEARANCE_ALLOWANCE
-    for i in range(4):
-        A = base[:, i]
-        AB = top[:, i] - A
-        rel = pts - ca.repmat(A, 1, SAMPLES + 1)
-        u = ca.fmin(ca.fmax((AB.T @ rel) / ca.dot(AB, AB), 0), 1)
-        gap = rel - AB @ u
-        rows.append((ca.sum1(gap * gap) / need ** 2 - 1).T)            # >= 0 at every point
-    D = 2 * r
-    wahl = limits.wahl_factor(D / d)
-    lam = t0 / l0
-    for sign in (1, -1):
-        if sp.max_shear_stress is not None:
-            tau = wahl * (8 * axial * D + 16 * sign * moment) / (math.pi * d ** 3)
-            rows.append((1 - STRESS_ALLOWANCE - tau / sp.max_shear_stress).T)
-        coil = h0 * (lam - r * sign * moment / beta0) - d
-        rows.append((coil - STRESS_ALLOWANCE * h0).T / h0)
-    return ca.vertcat(*rows)
-
-
-def _cable_ends(q, s0, a, b):
-    """Base and platform anchors (3 x 4 each) of the paper's layout at the pose q = (theta_s,
-    theta_p, t0, ...) with the offset s0 (the platform's origin s0 e_s + t0 e_z, no twist)."""
-    e_s, _, _ = geometry.bending_frame(q[0])
-    arms = geometry.rotation(q[0], q[1]) @ (b * geometry.DIRECTIONS)
-    return a * ca.DM(geometry.DIRECTIONS), arms + ca.repmat(s0 * e_s + ca.vertcat(0, 0, q[2]), 1, 4)
-
-
-def _cable_pair(mech, q, s0, a, b, pair, st):
-    """The cable-cable distance of one pair at one pose as a row >= 0: the squared distance between
-    P_i(s) and P_j(t), st = (s, t) the closest points' parameters the check grid found, less
-    (cable_diameter + CABLE_ALLOWANCE)^2, over the config's a^2; pair (one-hot over PAIRS) picks
-    (i, j)."""
-    base, top = _cable_ends(q, s0, a, b)
-    i, j = (ca.DM(np.eye(4)[list(v)].T) @ pair for v in zip(*PAIRS))      # one-hot over the cables
-    P = base @ i + st[0] * (top - base) @ i
-    Q = base @ j + st[1] * (top - base) @ j
-    need = mech.limits.cable_diameter + CABLE_ALLOWANCE
-    return (ca.sumsqr(P - Q) - need ** 2) / mech.base_radius ** 2
 
 
 def _wire_volume(v):
@@ -303,6 +168,18 @@ class _Problem:
     lbg: np.ndarray
     ubg: np.ndarray
     n_levels: int
+    switched: tuple             # (first row, rows per slot, slots, family) of the slot-switched rows
+
+    def bounds(self, on: dict) -> tuple[np.ndarray, np.ndarray]:
+        """lbg, ubg with the rows of the off slots free (on: family -> 0/1 per slot). Their rows
+        are zero; held as 0 >= 0 they would be degenerate constraints (IPOPT's multipliers of
+        such rows grew to 1e10 on the general layouts' NLPs, and its tolerances with them)."""
+        lbg, ubg = self.lbg.copy(), self.ubg.copy()
+        for start, rows, k, family in self.switched:
+            off = np.repeat(np.asarray(on[family]) == 0, rows)
+            lbg[start:start + rows * k][off] = -np.inf
+            ubg[start:start + rows * k][off] = np.inf
+        return lbg, ubg
 
 
 def _design_expressions(mech: Mechanism, sp_: Space, x):
@@ -314,14 +191,16 @@ def _design_expressions(mech: Mechanism, sp_: Space, x):
 @functools.lru_cache(maxsize=8)
 def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, model: str = "linear"):
     """SX Functions of one pose, mapped over the NLP's poses, each with the pose's block w (the
-    elastica's unknowns, _state; empty for the linear closed form) as last input and its equations
+    elastica's or the general layout's unknowns, codesign_pose.state; empty for the paper's linear
+    closed form) as last input and its equations
     (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
     rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s,
     theta_p, on), z, w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the
     equilibrium (the elastica's branch); `spine` (x, q, w) -> rows >= 0: the
-    spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair[6] one-hot, s, t),
+    spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t),
     w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
-    `init` (x, q) -> w: a block's start (the linear solution and profile)."""
+    `init` (x, q) -> w: a block's start (the linear solution and profile; Newton for the general
+    block)."""
     nv = len(sp_.free)
     x = ca.SX.sym("x", nv)
     q = ca.SX.sym("q", 3)
@@ -332,10 +211,11 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     F2 = K * (l0 - v["t0"])
     F2_ref = mech.spring.rate * (mech.spring.free_length - mech.t0)
     u = ca.SX.sym("u")
-    qq, T, s0, F1, M, s, ds, eqs, disc = _state(mech, model, v, consts, q[0], q[1], w)
+    st = state(mech, model, v, consts, q[0], q[1], w)
+    T, eqs, disc = st.T, st.eqs, st.disc
     # The elastica's block holds the production's physical branch, s0 >= -BRANCH_TOL t0
     # (statics.on_branch; the closed form's root is on it by construction): as rows <= 0.
-    branch = (-(s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else ca.SX(0, 1)
+    branch = (-(st.s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else ca.SX(0, 1)
     measure_T = ca.sum2(T) if measure == "sum" else None
     if measure == "sum":
         node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, branch, eqs])
@@ -349,25 +229,25 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     up = on * ca.vertcat(*upper) if upper else ca.SX(0, 1)
     lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2, -branch)
     slot = ca.Function("slot", [x, q, z, w], [up, on * lower, eqs])
-    spine = ca.Function("spine", [x, q, w], [on * ca.vertcat(_spine_limits(mech, qq, consts, v["wire_diameter"],
-                                                                           v["coil_radius"], s0, F1, M, s, ds,
-                                                                           v["base_radius"], v["platform_radius"]),
-                                                             -branch), eqs])
-    qc = ca.SX.sym("qc", 5 + len(PAIRS))
-    qq_c, _, s0_c, _, _, _, _, eqs_c, _ = _state(mech, model, v, consts, qc[0], qc[1], w)
-    pairs = ca.Function("pairs", [x, qc, w], [qc[2] * _cable_pair(mech, qq_c, s0_c, v["base_radius"],
-                                                                  v["platform_radius"], qc[3:3 + len(PAIRS)],
-                                                                  qc[3 + len(PAIRS):]), eqs_c])
+    spine = ca.Function("spine", [x, q, w], [on * ca.vertcat(st.spine(), -branch), eqs])
+    n_pairs = len(pairs(mech.n_cables))
+    qc = ca.SX.sym("qc", 5 + n_pairs)
+    st_c = state(mech, model, v, consts, qc[0], qc[1], w)
+    pair_rows = ca.Function("pairs", [x, qc, w], [qc[2] * cable_pair(mech, st_c, qc[3:3 + n_pairs], qc[3 + n_pairs:]),
+                                                 st_c.eqs])
     # Pose-free limits: the buckling margin, the spring index, a compressed spring.
     crit = 4 * math.pi ** 2 * beta0 / (l0 * v["t0"])
     # Scaled by the config's compression, not F2 itself (whose zero at l0 = t0 would blow up the row).
     glob = ca.Function("glob", [x], [ca.vertcat((crit - lim.buckling_margin * F2) / F2_ref,
                                                  2 * v["coil_radius"] / v["wire_diameter"], (l0 - v["t0"]) / l0,
                                                  (F2 - mech.min_compression) / F2_ref)])
-    w0 = (_elastica_block(*_elastica_args(mech))[1].call([qq, ca.vertcat(K, l0, beta0)])[0]
-          if model == "elastica" else ca.SX(0, 1))
-    init = ca.Function("init", [x, q], [w0])
-    return node, slot, spine, glob, pairs, init
+    # The start in MX: the general block's is a Newton rootfinder.
+    xm, qm = ca.MX.sym("x", nv), ca.MX.sym("q", 3)
+    vm, consts_m = _design_expressions(mech, sp_, xm)
+    m, h = mech.payload.nominal
+    q7 = ca.vertcat(qm[0], qm[1], vm["t0"], m, h, vm["base_radius"], vm["platform_radius"])
+    init = ca.Function("init", [xm, qm], [init_block(mech, model, q7, consts_m)])
+    return node, slot, spine, glob, pair_rows, init
 
 
 @functools.lru_cache(maxsize=8)
@@ -382,18 +262,21 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     hold only where the check grid finds a spine limit at its worst), then (theta_s, theta_p, on,
     pair[6], s, t) of the n_cable slots of the cable-cable distance; a slot with on = 0 is
     switched off (its block still solves its pose)."""
-    node, slot, spine, glob, pairs, _ = _slot_functions(mech, sp_, objective, measure, model)
+    node, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
     nw = block_size(mech, model)
     x = ca.MX.sym("x", len(sp_.free))
     n_pose = 3 * (n_obj + n_con + n_spine)
-    n_qc = pairs.size1_in(1)
+    n_qc = pair_rows.size1_in(1)
     P = ca.MX.sym("p", n_pose + n_qc * n_cable)
     n_levels = 1 if objective == "minmax" else (n_obj if measure == "max" else 0)
     z = ca.MX.sym("z", n_levels)
     W = [ca.MX.sym(f"w{i}", nw, k) for i, k in enumerate((n_obj, n_con, n_spine, n_cable))]
-    g, lbg, ubg = [], [], []
+    g, lbg, ubg, switched = [], [], [], []
 
-    def add(expr, lo, hi):
+    def add(expr, lo, hi, family=None):
+        """Rows (a column per slot of `family`, whose off slots the bounds free: their rows are 0)."""
+        if family is not None:
+            switched.append((sum(int(e.numel()) for e in g), expr.size1(), expr.size2(), family))
         g.append(ca.vec(expr))
         lbg.append(np.full(expr.numel(), lo, dtype=float) if np.ndim(lo) == 0 else np.tile(lo, expr.numel() // len(lo)))
         ubg.append(np.full(expr.numel(), hi, dtype=float) if np.ndim(hi) == 0 else np.tile(hi, expr.numel() // len(hi)))
@@ -410,18 +293,18 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T
     qsp = ca.reshape(P[3 * (n_obj + n_con):n_pose], n_spine, 3).T
     rows, eqs = spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp, W[2])
-    add(rows, 0.0, np.inf)
+    add(rows, 0.0, np.inf, "spine")
     add(eqs, 0.0, 0.0)
     if n_cable:
         qca = ca.reshape(P[n_pose:], n_qc, n_cable)
-        rows, eqs = pairs.map(n_cable)(ca.repmat(x, 1, n_cable), qca, W[3])
-        add(rows, 0.0, np.inf)
+        rows, eqs = pair_rows.map(n_cable)(ca.repmat(x, 1, n_cable), qca, W[3])
+        add(rows, 0.0, np.inf, "cable")
         add(eqs, 0.0, 0.0)
     zc = ca.repmat(z if objective == "minmax" else ca.MX(0), 1, n_con)
     up, low, eqs = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc, W[1])
     if up.numel():
-        add(up, -np.inf, 0.0)
-    add(low, 0.0, np.inf)
+        add(up, -np.inf, 0.0, "tension")
+    add(low, 0.0, np.inf, "tension")
     add(eqs, 0.0, 0.0)
     lo_c, hi_c = mech.spring_index_bounds
     add(glob(x), np.array([0.0, lo_c, 1e-3, 0.0]), np.array([np.inf, hi_c, 1.0, np.inf]))
@@ -434,9 +317,10 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
             + ("" if model == "linear" else f"_{model}"))
-    solver = nlp_solver(name, nlp, "ipopt", _IPOPT, jit=JIT)
-    warm = nlp_variant(solver, name + "_warm", {**_IPOPT, **_WARM})
-    return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels)
+    opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL)}
+    solver = nlp_solver(name, nlp, "ipopt", opts, jit=JIT)
+    warm = nlp_variant(solver, name + "_warm", {**opts, **_WARM})
+    return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels, tuple(switched))
 
 
 @dataclass(frozen=True)
@@ -483,35 +367,58 @@ class CodesignResult:
 
 def _check(mech, sp_, values, objective, measure, model="linear"):
     """The design on design.py's check grid by the production solve: T, the limits, the grid value."""
-    from .design import _check_grid, measure_of, quadrature
+    from .design import measure_of
     from .statics import solve_poses
     at = mechanism_of(mech, values, sp_.spring_free)
-    ts, tp = _check_grid(mech)
+    ts, tp = check_grid(mech)
     sols = solve_poses(at, ts, tp, model=model)
     meas = measure_of(sols.tensions, measure)
     if objective == "average":
-        qs, qp, w = quadrature(mech, 16, 16)
+        qs, qp, w = nodes(mech, measure)
         qsol = solve_poses(at, qs, qp, model=model)
         value = float(measure_of(qsol.tensions, measure) @ w)
     else:
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
-    return at, sols, meas, value
+    return at, sols, meas, value, held_tensions(at, sols)
+
+
+def check_grid(mech: Mechanism):
+    """design.py's check grid: the paper's reduced workspace, or one period of a general layout."""
+    from .design import _check_grid, general_check_grid
+    return _check_grid(mech) if mech.is_paper_layout else general_check_grid(mech)
+
+
+def nodes(mech: Mechanism, measure: str):
+    """(theta_s, theta_p, weights) of the average: design.py's quadrature of the layout."""
+    from .design import GENERAL_NODES, general_nodes, quadrature
+    return quadrature(mech, 16, 16) if mech.is_paper_layout else general_nodes(mech, *GENERAL_NODES[measure])
+
+
+def held_tensions(at: Mechanism, sols) -> np.ndarray:
+    """The tensions the NLP's blocks hold at the check poses: the production's, except for a
+    redundant general layout, whose blocks hold the least-norm distribution without its limits
+    (codesign_pose) -- the production min-norm wherever that is within the limits."""
+    from .design import general_kind, general_tensions
+    if at.is_paper_layout or at.n_cables == 3:
+        return sols.tensions
+    T, _ = general_tensions(at, "linear", general_kind(at, "linear", None)[1], sols.theta_s, sols.theta_p,
+                            [at.base_radius], [at.platform_radius])
+    return T[0]
 
 
 def _pose(sols, k):
     return float(sols.theta_s[k]), float(sols.theta_p[k])
 
 
-def _worst_poses(mech, sols, meas, objective, active, value):
+def _worst_poses(mech, sols, meas, T, objective, active, value):
     """Check-grid poses to add to the tension slots: the largest measure (min-max), the worst
-    tension-limit violation, a pose without equilibrium."""
+    tension-limit violation of the held tensions T (held_tensions), a pose without equilibrium."""
     add = []
     lim = mech.limits
     if objective == "minmax":
         k = int(np.nanargmax(np.where(sols.success, meas, np.inf)))
         if not sols.success[k] or meas[k] > value * (1 + 1e-7) + 1e-9:
             add.append(k)
-    T = sols.tensions
     viol = np.maximum(lim.tension_min - np.nanmin(T, axis=1),
                       -np.inf if lim.tension_max is None else np.nanmax(T, axis=1) - lim.tension_max)
     if (viol > 1e-7).any():
@@ -523,8 +430,14 @@ def _worst_poses(mech, sols, meas, objective, active, value):
 
 def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
-    production worst-pose search (design._continuous_max) at the designed mechanism `at`."""
-    from .design import _continuous_max
+    production worst-pose search (design._continuous_max, or _general_worst off the paper's layout)
+    at the designed mechanism `at`."""
+    from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions
+    if not at.is_paper_layout:
+        kind = general_kind(at, model, None)[1]
+        a, b = at.base_radius, at.platform_radius
+        T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [a], [b])
+        return _general_worst(at, measure, model, kind, a, b, sols.theta_s, sols.theta_p, T[0], W, _cell(at))
     return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
                            sols.theta_p, sols.tensions)
 
@@ -557,10 +470,11 @@ def _cable_worst(at: Mechanism, sols, held):
         return [], False
     k = int(np.nanargmin(m.cable_distance))
     base, top = limits.anchors(at, sols, limits.tip_wrench(sols)[2])
-    i, j = (np.array(v) for v in zip(*PAIRS))
+    cable_pairs = pairs(at.n_cables)
+    i, j = (np.array(v) for v in zip(*cable_pairs))
     dist, s, t = limits.segment_closest(base[k, i], top[k, i], base[k, j], top[k, j])
     c = int(np.argmin(dist))
-    cut = (*_pose(sols, k), *np.eye(len(PAIRS))[c], s[c], t[c])
+    cut = (*_pose(sols, k), *np.eye(len(cable_pairs))[c], s[c], t[c])
     repeated = any(np.allclose(cut, h, rtol=0.0, atol=1e-9) for h in held)
     return ([] if repeated else [cut]), True
 
@@ -643,19 +557,45 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         collocated (18) as a block of unknowns and equations, the spring symbolic; it starts from
         the linear co-design's optimum, whose IPOPT iterations and seconds the result includes, not
         its rounds).
-    The NLP starts from the config's own design (clipped to the bounds).
+    The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
+    also from the radii of design.py's general design at the config's spring (the general
+    objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
+    start, 69.488 N at the other), and the better optimum is returned.
     """
-    from .design import MEASURES, quadrature
+    from .design import MEASURES, design
     if objective not in OBJECTIVES:
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
+    if model != "linear" and not mech.is_paper_layout:
+        raise InputError(f"model {model!r}: the co-design of {mech.name} ({mech.n_cables} cables) runs on the linear "
+                         "spine (the elastica's pose blocks with the spring symbolic exist for the paper's layout only)")
+    if mech.is_paper_layout:
+        return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))
+    t_start = time.perf_counter()
+    runs = [_codesign(mech, objective, measure, max_rounds, model, start_values(mech))]
+    radii = design(mech.replace(spring_bounds=()), objective, measure)
+    if radii.status in ("solved", "acceptable"):
+        runs.append(_codesign(mech, objective, measure, max_rounds, model,
+                              {**start_values(mech), "base_radius": radii.a, "platform_radius": radii.b}))
+    best = min((r for r in runs if r.success), key=lambda r: r.value, default=runs[0])
+    return dataclasses.replace(best, iterations=sum(r.iterations for r in runs),
+                               seconds=round(time.perf_counter() - t_start, 3),
+                               message=f"{best.message} (the better of {len(runs)} starts: the config's design"
+                                       + (", the general radii design's (a, b))" if len(runs) > 1 else ")"))
+
+
+def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str,
+              start: dict) -> CodesignResult:
+    """codesign from the design `start` (co-design variables; clipped to the bounds)."""
+    from .design import rotation_order
     t_start = time.perf_counter()
     sp_ = space(mech)
-    start = start_values(mech)
-    active = [(0.0, mech.theta_p_max), (math.pi / 4, mech.theta_p_max), (math.pi / 8, mech.theta_p_max)]
+    # The ends and the middle of the reduced workspace in theta_s (one period of a general layout).
+    period = math.pi / 2 if mech.is_paper_layout else 2 * math.pi / rotation_order(mech)
+    active = [(f * period, mech.theta_p_max) for f in (0.0, 0.5, 0.25)]
     first, begun, iterations, cable_active = start, "", 0, []
     if model != "linear":
         # The linear co-design is fast and its optimum close: the elastica's NLP (a block of
@@ -674,8 +614,10 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     if objective == "minmax":
         qs = qp = weights = np.zeros(0)
     else:
-        qs, qp, weights = quadrature(mech, 16, 16)
+        qs, qp, weights = nodes(mech, measure)
     n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
+    n_pairs = len(pairs(mech.n_cables))
+    box = block_box(mech, model)
     prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model)
     rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
@@ -694,7 +636,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
 
     def cable_slots(n):
         on = [(s, t, 1.0, *st) for s, t, *st in cable_active]
-        return np.array(on + [(0.0,) * (5 + len(PAIRS))] * (n - len(on))).ravel()
+        return np.array(on + [(0.0,) * (5 + n_pairs)] * (n - len(on))).ravel()
     for rounds in range(1, max_rounds + 1):
         over = [f"{len(held)} {what} poses (it holds {n})" for held, n, what in
                 ((active, CAPACITY, "tension"), (spine_active, SPINE_SLOTS, "spine-limit"),
@@ -707,12 +649,14 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         # Each slot's block starts from the linear solution where its pose is new, else where the
         # last solve left it.
         x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs, qp]), con.reshape(3, -1)[:2],
-                                                     spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + len(PAIRS)).T[:2]))
-        free = np.full(prob.n_levels + blocks.total, np.inf)
+                                                     spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + n_pairs).T[:2]))
+        free = np.r_[np.full(prob.n_levels, np.inf), np.tile(box, blocks.total // max(len(box), 1))]
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
         # the warm start fails, a cold start from the previous design decides.
-        bounds = dict(p=p, lbx=np.r_[lbx, -free], ubx=np.r_[ubx, free], lbg=prob.lbg, ubg=prob.ubg)
+        lbg, ubg = prob.bounds({"tension": con[2 * CAPACITY:], "spine": spi[2 * SPINE_SLOTS:],
+                                "cable": cab.reshape(-1, 5 + n_pairs)[:, 2]})
+        bounds = dict(p=p, lbx=np.r_[lbx, -free], ubx=np.r_[ubx, free], lbg=lbg, ubg=ubg)
         tries = [(prob.warm, {"lam_x0": lam[0], "lam_g0": lam[1]})] if lam is not None else []
         for solver, warm in tries + [(prob.solver, {})]:
             sol = solver(x0=x, **bounds, **warm)
@@ -730,8 +674,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
-        at, sols, meas, grid_value = _check(mech, sp_, values, objective, measure, model)
-        new = _worst_poses(mech, sols, meas, objective, active, value)
+        at, sols, meas, grid_value, held = _check(mech, sp_, values, objective, measure, model)
+        new = _worst_poses(mech, sols, meas, held, objective, active, value)
         if objective == "minmax" and not new:
             # Between the grid's poses: design.py's local worst-pose search at the design.
             continuous = _continuous_worst(at, measure, sols, model)
@@ -795,7 +739,7 @@ def compare(mech: Mechanism, objective: str = "minmax", measure: str = "max") ->
     """The config's design against the anchors-only optimum and the co-design (same limits)."""
     from .design import limits_at
     as_is = dataclasses.replace(space(mech), spring_free=False)      # the config's own spring
-    _, _, _, value = _check(mech, as_is, start_values(mech), objective, measure)
+    _, _, _, value, _ = _check(mech, as_is, start_values(mech), objective, measure)
     anchors = codesign(mech.replace(spring_bounds=tuple(b for b in mech.spring_bounds if b[0] == "t0")),
                        objective, measure)
     return Comparison(mech, objective, measure, value, limits_at(mech, "linear", None, mech.base_radius,
@@ -862,7 +806,8 @@ def files(c: Comparison) -> dict[str, str | bytes]:
     text += ["", "The linear model's tensions depend on the spring only through its preload F2 = K (l0 - t0) "
              "and rigidity beta = beta0 t0 / l0 ((17), (19)-(25)): every wire, coil radius, coil count and free "
              "length with the co-design's F2 and beta0 that keeps the limits is as good. The co-design above "
-             "is the member IPOPT reached; the other limits' margins tell how far it can move.",
+             "is the one the tie-break picks (the least wire volume near IPOPT's path); the other limits' margins "
+             "tell how far it can move.",
              "", "![margins over the workspace](margins.png)", "",
              "Each design's margins over the workspace (rows: clearance, coil gap, wire shear stress "
              "against its limit; θs around, θp outwards).", ""]

@@ -107,9 +107,12 @@ def _model(mech: Mechanism, spine: str, kind: str):
 
 
 def _kkt(gm, zeta, lam, q):
-    """[grad (f + lambda^T g); g] of f = sum (T / T_scale)^2 / 2."""
-    g = gm.residual(zeta, q)
-    f = 0.5 * ca.sumsqr(zeta[gm.t_slice])
+    return kkt_equations(gm.residual(zeta, q), zeta, lam, gm.t_slice)
+
+
+def kkt_equations(g, zeta, lam, t_slice):
+    """[grad (f + lambda^T g); g] of the min-norm f = sum (T / T_scale)^2 / 2, T = zeta[t_slice]."""
+    f = 0.5 * ca.sumsqr(zeta[t_slice])
     return ca.vertcat(ca.gradient(f + ca.dot(lam, g), zeta), g)
 
 

@@ -142,15 +142,20 @@ def balance(layout: Layout, R, p, T, m, h, gravity, a, b, F_tip, M_tip):
 
 def linear_loads(mech: Mechanism, theta_s, theta_p, t0, px, py, psi):
     """F_tip, M_tip of the linear spine for the offset (px, py) and twist psi (module docstring)."""
-    F2 = spring.compression_load(mech.spring, t0)
-    beta = spring.rigidity(mech.spring, t0)
+    sp = mech.spring
+    return linear_spine_loads(spring.compression_load(sp, t0), spring.rigidity(sp, t0), sp.C0 * t0 / sp.free_length,
+                              theta_s, theta_p, t0, px, py, psi)
+
+
+def linear_spine_loads(F2, beta, C, theta_s, theta_p, t0, px, py, psi):
+    """F_tip, M_tip of the linear spine of compression F2, rigidity beta and torsional rigidity C
+    (numbers or expressions: the co-design's spring is symbolic), (19)-(22) in each base plane."""
     tan_p = ca.tan(theta_p)
     cs, ss = ca.cos(theta_s), ca.sin(theta_s)
     D1, e1, D2, e2 = spring.linear_loads_slope(F2, beta, t0)
     Fx, My = D1 * px + e1 * tan_p * cs, D2 * px + e2 * tan_p * cs
     Fy, Mx = D1 * py + e1 * tan_p * ss, -(D2 * py + e2 * tan_p * ss)
     n = geometry.rotation(theta_s, theta_p) @ ca.DM([0, 0, 1])      # the platform axis R e_z
-    C = mech.spring.C0 * t0 / mech.spring.free_length
     Mz = (C * psi / t0 - Mx * n[0] - My * n[1]) / n[2]
     return ca.vertcat(Fx, Fy, -F2), ca.vertcat(Mx, My, Mz)
 

@@ -17,6 +17,33 @@ def near_critical(mech, excess):
     return mech.replace(spring=dataclasses.replace(mech.spring, flexural_rigidity=critical * (1 + excess)))
 
 
+def onto_preload(mech, v: dict) -> dict:
+    """A co-design's values v with the free length raised, where needed, to the least preload
+    F2 = K (l0 - t0) >= min_compression (K does not depend on l0): random neighbours of an optimum
+    on that bound then keep it (1 % of l0 is 8 % of l0 - t0: most would fail it otherwise)."""
+    from neckopt.codesign import formula_rate
+    K = formula_rate(mech.spring.shear_modulus, v["wire_diameter"], v["coil_radius"], v["active_coils"])
+    return {**v, "free_length": max(v["free_length"], v["t0"] + mech.min_compression * (1 + 1e-9) / K)}
+
+
+def neighbours(mech, space, values: dict, rng, n: int):
+    """n random neighbours of a co-design optimum within the bounds: each free variable moved by
+    1 % (normal), the wire only thicker where the stress limit binds (a thinner one breaks it),
+    the free length raised onto the least preload (onto_preload)."""
+    from neckopt.codesign import mechanism_of
+    import numpy as np
+    from neckopt.statics import solve_poses
+    at = mechanism_of(mech, values, True)
+    stress = solve_poses(at, [0.0, 0.3], [mech.theta_p_max] * 2).margins.shear_stress
+    thicker = mech.spring.max_shear_stress is not None and np.nanmin(stress) < 1e-3 * mech.spring.max_shear_stress
+    for _ in range(n):
+        v = dict(values)
+        for name, lo, hi in zip(space.free, space.lower, space.upper):
+            step = rng.normal(scale=0.01)
+            v[name] = float(np.clip(v[name] * (1 + (abs(step) if name == "wire_diameter" and thicker else step)), lo, hi))
+        yield onto_preload(mech, v)
+
+
 def run(capsys, *argv):
     """main(argv) as the command line runs it: (exit code, stdout, stderr)."""
     from neckopt.cli import main

@@ -15,7 +15,8 @@ import pytest
 import yaml
 
 import neckopt
-from neckopt import codesign, statics
+from conftest import neighbours
+from neckopt import codesign, codesign_pose, statics
 from neckopt.design import _check_grid, design, minmax_objective
 from neckopt.model import build_elastica
 
@@ -69,9 +70,9 @@ def test_constraint_jacobian_matches_finite_differences(mech, model):
     node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", model)
     x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free])
     q = np.array([0.3, math.radians(18), 1.0])
-    qc = np.r_[q, np.eye(len(codesign.PAIRS))[2], 0.3, 0.7]
+    qc = np.r_[q, np.eye(len(codesign_pose.PAIRS))[2], 0.3, 0.7]
     w0 = np.array(init(x0, q)).ravel() * 1.01
-    assert len(w0) == codesign.block_size(mech, model)
+    assert len(w0) == codesign_pose.block_size(mech, model)
     y0 = np.r_[x0, w0]
     for f, args in ((slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,)), (glob, ())):
         block = f.n_in() > len(args) + 1
@@ -93,7 +94,7 @@ def test_elastica_block__solved__is_the_production_elastica(mech):
     # gives the production elastica's numbers (model.build_elastica, the spring's numbers
     # substituted), pose by pose.
     from neckopt.model import spring_values
-    block, start = codesign._elastica_block(*codesign._elastica_args(mech))
+    block, start = codesign_pose._elastica_block(*codesign_pose._elastica_args(mech))
     m, h = mech.payload.nominal
     ts, tp = np.radians([0.0, 30.0, 200.0]), np.radians([5.0, 12.0, 20.0])
     ref = statics.solve_poses(mech, ts, tp, model="elastica")
@@ -133,10 +134,7 @@ def test_no_feasible_neighbour_is_better(mech, optimum):
     sp_ = codesign.space(mech)
     best = optimum.value
     tried = 0
-    for _ in range(30):
-        v = dict(optimum.variables)
-        for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper):
-            v[n] = float(np.clip(v[n] * (1 + rng.normal(scale=0.01)), lo, hi))
+    for v in neighbours(mech, sp_, optimum.variables, rng, 30):
         value, ok = _evaluate(mech, v)
         if ok:
             tried += 1
@@ -223,7 +221,7 @@ def test_elastica_nlp__every_pose_block_holds_the_physical_branch(mech, measure)
     assert float(node(x, q, 0.0, w)[1][-1]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
     assert float(slot(x, q, 0.0, w)[1][-1]) == pytest.approx(s0 / mech.t0 + codesign.BRANCH_TOL, rel=1e-12)
     sizes = [codesign._problem(mech, sp_, "average", measure, n, 2, 1, 0, "elastica").lbg.size for n in (2, 3)]
-    assert sizes[1] - sizes[0] == node.size1_out(1) + codesign.block_size(mech, "elastica")
+    assert sizes[1] - sizes[0] == node.size1_out(1) + codesign_pose.block_size(mech, "elastica")
 
 
 def test_anchors_only_matches_the_radii_design(mech):
@@ -312,12 +310,12 @@ def test_cable_distance_sets_the_optimum_and_holds_by_brute_force(mech):
     k = int(np.nanargmin(margin))
     brute = _brute_pair_distance(at, sols, k)
     # the sampled distance is an upper bound of the segments' (by at most the step squared)
-    assert 0.045 <= brute <= 0.045 + 3 * codesign.CABLE_ALLOWANCE
+    assert 0.045 <= brute <= 0.045 + 3 * codesign_pose.CABLE_ALLOWANCE
     assert abs((margin[k] + 0.045) - brute) <= 1e-7
     smaller = at.replace(base_radius=at.base_radius * 0.999, platform_radius=at.platform_radius * 0.999)
     assert np.nanmin(statics.solve_poses(smaller, ts, tp).margins.cable_distance) < 0
     # the cuts the NLP held (a co-design under the elastica starts with them): one pair each
-    assert res.cable_cuts and all(len(c) == 4 + len(codesign.PAIRS) and sum(c[2:-2]) == 1 for c in res.cable_cuts)
+    assert res.cable_cuts and all(len(c) == 4 + len(codesign_pose.PAIRS) and sum(c[2:-2]) == 1 for c in res.cable_cuts)
 
 
 def test_cables_no_design_keeps_apart_are_a_failed_codesign(mech):

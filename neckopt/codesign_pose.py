@@ -1,0 +1,341 @@
+"""One pose of the co-design NLP, symbolic in the design (issue 14): tensions, the pose block's
+equations, the cable ends and the limits' rows, for every layout the co-design runs on.
+
+* The paper's layout, linear spine: the closed form (23)-(25), no block (model.parametric).
+* The paper's layout, elastica: a block of unknowns, the collocated (18) and the in-plane
+  balance (_elastica_block).
+* Any other layout, linear spine (SPEC 5, general.py): a block w = zeta = (p_x, p_y, psi, T) held
+  to the six balance equations (1')-(2') -- square for three cables -- and for N > 3 the min-norm
+  distribution's KKT system [grad f + J^T lambda; g] (distribution.kkt_equations), w = (zeta,
+  lambda): the least sum T_i^2 without its tension limits. The NLP then holds those tensions
+  within the limits, so it designs for the min-norm distribution where its limits do not bind --
+  which is the production min-norm wherever that solution is within the limits (distribution.py);
+  a design where the limits would have to bind somewhere is outside the NLP's set (a bilevel
+  problem it does not solve).
+
+The spring enters as K, l0, beta0 (and C0: the twist) expressions of the design; the scales of
+the equations are the config's (F0 = K (l0 - t0), L0 = t0), fixed numbers, as in general.py.
+The limits (neckopt/limits.py's definitions) are rows >= 0 at SAMPLES + 1 points of the
+centreline: on the paper's layout in its bending plane (the bending moment signed, a row per side
+of the bend), elsewhere in 3D (the linear spine's graph in both base planes, the bending moment
+across the tangent as its square, so every row is smooth).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from . import distribution, general, geometry, limits, model as model_mod, spring as spring_model
+from .config import Mechanism
+
+#: Points of the centreline per pose at which the NLP imposes the spine's limits.
+SAMPLES = 64
+#: The clearance between the NLP's points: the distance to a segment varies between points h apart
+#: by at most h^2 (1/d + kappa) / 8 -- 2.4e-6 m at the prototype's bounds (h = 1.6 mm, d >= 2 cm,
+#: kappa <= 15 /m); asked for on top of the limit, so the smooth centreline meets it.
+CLEARANCE_ALLOWANCE = 5e-6
+#: Relative allowance for the stress and the coil gap between the points (their profiles are
+#: smooth, with relative variation (k h)^2 / 8 < 1e-4 at k = sqrt(F2 / beta) < 50 /m).
+STRESS_ALLOWANCE = 1e-4
+#: Asked for on top of limits.cable_diameter (m): the rows hold the distance at fixed closest
+#: points, which overestimates the segments' distance at the next design by second-order terms.
+CABLE_ALLOWANCE = 1e-6
+#: Continuation steps in theta_p of a general block's start (Newton from the straight spine).
+START_STEPS = 4
+
+
+def pairs(n: int) -> tuple:
+    """The pairs (i, j), i < j, of n cables."""
+    return tuple(zip(*(v.tolist() for v in np.triu_indices(n, 1))))
+
+
+#: The pairs of the paper's four cables.
+PAIRS = pairs(4)
+
+
+@dataclass(frozen=True)
+class PoseState:
+    """One pose at the design: q = (theta_s, theta_p, t0, m, h, a, b), T (1 x N), the block's
+    equations (= 0; none for the closed form), rows >= 0 of the closed form (a real root of (25)),
+    the in-plane offset s0 (the elastica's branch row; None off the paper's layout), the cable
+    ends (3 x N each) and `spine()`: the spine's limits as rows >= 0."""
+    q: object
+    T: object
+    eqs: object
+    disc: object
+    s0: object
+    base: object
+    top: object
+    spine: Callable
+
+
+@functools.lru_cache(maxsize=4)
+def _pose_function(gravity: float) -> ca.Function:
+    """(pose[7], spring[3] = K, l0, beta0) -> T[1x4], s0, F1, M, S, delta, disc: (23)-(25) symbolic
+    in the spring, from model.parametric's closed form."""
+    specs = model_mod.parametric(gravity)
+    ins, (s0, F1, M, S, delta, disc), _, _ = specs["linear_inplane"]
+    spring_syms = ins[len(model_mod.INPLANE):]
+    t_ins, (Tl, _), _, _ = specs["tensions"]
+    theta_s, s0_, S_, delta_ = t_ins[0], t_ins[3], t_ins[4], t_ins[5]
+    pose = [theta_s, *ins[:len(model_mod.INPLANE)]]           # model.POSE's order
+    T = ca.substitute(Tl, ca.vertcat(s0_, S_, delta_), ca.vertcat(s0, S, delta))
+    return ca.Function("codesign_pose", [ca.vertcat(*pose), ca.vertcat(*spring_syms)],
+                       [T, s0, F1, M, S, delta, disc], ["q", "spring"], ["T", "s0", "F1", "M", "S", "delta", "disc"])
+
+
+@functools.lru_cache(maxsize=4)
+def _elastica_block(gravity: float, n: int, F0: float, L0: float) -> tuple[ca.Function, ca.Function]:
+    """The elastica's pose block, the spring symbolic: `block` (w, q[7], spring[3]) -> (equations,
+    T[1x4], s0, F1, M, s, s' at the SAMPLES + 1 points of [0, t0]) and `start` (q, spring) -> w.
+
+    w = zeta of model.build_elastica (s0, F1, M, S, delta and the profile at the n + 1 Chebyshev
+    nodes, z = scale * zeta with the config's F0 = K (l0 - t0) and L0 = t0): its square system,
+    the in-plane balance (model.parametric's) and (18) collocated (spring.elastica_residual), over
+    F0; the centreline by the nodes' interpolant; started from the linear closed form and its
+    profile (20), as the production solve is."""
+    scale = ca.DM([0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, F0 / L0, F0 / L0] + [0.1 * L0] * (n + 1))
+    w, q, spr = ca.SX.sym("w", n + 6), ca.SX.sym("q", 7), ca.SX.sym("spring", 3)
+    z = w * scale
+    theta_s, theta_p, t0, m, h, a, b = (q[i] for i in range(7))
+    K, l0, beta0 = spr[0], spr[1], spr[2]
+    F2, beta = K * (l0 - t0), beta0 * t0 / l0
+    s0, F1, M, S, delta, nodes = z[0], z[1], z[2], z[3], z[4], z[5:]
+    planar = model_mod.parametric_function("inplane_equations", gravity)(
+        theta_p, t0, m, h, a, b, s0, F1, M, S, delta, K, l0, beta0)
+    eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0,
+                     spring_model.elastica_residual(nodes, M, F1, s0, F2, beta, t0, theta_p, n)) / F0
+    T, _ = model_mod.parametric_function("tensions", gravity)(theta_s, theta_p, t0, s0, S, delta, a, b, K, l0, beta0)
+    L = spring_model.interpolation_matrix(n, np.linspace(0.0, 1.0, SAMPLES + 1))
+    shape = (ca.DM(L) @ nodes).T, (ca.DM(L @ spring_model.chebyshev_differentiation(n)) @ nodes).T / t0
+    block = ca.Function("codesign_elastica", [w, q, spr], [eqs, T, s0, F1, M, *shape])
+    _, s0_l, F1_l, M_l, S_l, delta_l, _ = _pose_function(gravity).call([q, spr])
+    profile = spring_model.linear_profile(ca.DM(spring_model.chebyshev_nodes(n)) * t0, M_l, F1_l, s0_l, F2, beta, t0)
+    start = ca.Function("codesign_elastica_start", [q, spr],
+                        [ca.vertcat(s0_l, F1_l, M_l, S_l, delta_l, profile) / scale])
+    return block, start
+
+
+def _elastica_args(mech: Mechanism) -> tuple:
+    return (mech.gravity, mech.elastica_nodes, float(spring_model.compression_load(mech.spring, mech.t0)), mech.t0)
+
+
+def general_block(mech: Mechanism) -> tuple[ca.Function, ca.Function, np.ndarray]:
+    """The general linear spine's pose block of a layout (module docstring), built once per
+    mechanism physics: `block` (w, q[7], spring[4] = K, l0, beta0, C0) -> (equations, T[1xN],
+    p_x, p_y, psi, F_tip, M_tip), `start` (q, spring) -> w (Newton from the straight spine,
+    continued in theta_p), and the bounds of w (general.py's scaled units: distribution.BOX)."""
+    return _general_block(general.physics(mech))
+
+
+@functools.lru_cache(maxsize=8)
+def _general_block(mech: Mechanism):
+    layout = general.layout_of(mech)
+    N = layout.n
+    scale, F0, L0 = general._scales(mech, N, "linear")
+    nz = len(scale)
+    kkt = N > 3
+    w = ca.SX.sym("w", nz + (6 if kkt else 0))
+    q, spr = ca.SX.sym("q", len(general.Q_NAMES)), ca.SX.sym("spring", 4)
+    zeta = w[:nz]
+    theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
+    K, l0, beta0, C0 = ca.vertsplit(spr)
+    z = zeta * ca.DM(scale)
+    px, py, psi = z[0], z[1], z[2]
+    T = z[nz - N:].T
+    F_tip, M_tip = general.linear_spine_loads(K * (l0 - t0), beta0 * t0 / l0, C0 * t0 / l0,
+                                              theta_s, theta_p, t0, px, py, psi)
+    R = general.platform_rotation(theta_s, theta_p, psi)
+    r6, _ = general.balance(layout, R, ca.vertcat(px, py, t0), T, m, h, mech.gravity, a, b, F_tip, M_tip)
+    g = ca.vertcat(r6[:3] / F0, r6[3:] / (F0 * L0))
+    eqs = distribution.kkt_equations(g, zeta, w[nz:], slice(nz - N, nz)) if kkt else g
+    block = ca.Function(f"codesign_general_{N}", [w, q, spr], [eqs, T, px, py, psi, F_tip, M_tip])
+
+    # The start: the straight spine (general.py's), least-squares multipliers, Newton in theta_p.
+    J = ca.jacobian(g, zeta)
+    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(6), J @ ca.gradient(0.5 * ca.sumsqr(zeta[nz - N:]), zeta))
+    multipliers = ca.Function("multipliers", [zeta, q, spr], [lam])
+    F2 = K * (l0 - t0)
+    V0, l0s, _ = general.cables(layout, ca.DM.eye(3), ca.vertcat(0, 0, t0), a, b)
+    T0 = (F2 - m * mech.gravity) / N * l0s / ca.fmax(-V0[2, :], 1e-3 * t0)
+    straight = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
+    qs = ca.MX.sym("q", len(general.Q_NAMES))
+    sp = ca.MX.sym("spring", 4)
+    G = ca.Function("g", [w, ca.vertcat(q, spr)], [eqs])
+    rf = ca.rootfinder(f"codesign_general_{N}_newton", "newton", G,
+                       {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
+    zs = straight(qs, sp)
+    wk = ca.vertcat(zs, multipliers(zs, qs, sp)) if kkt else zs
+    for k in range(1, START_STEPS + 1):
+        wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
+    start = ca.Function(f"codesign_general_{N}_start", [qs, sp], [wk])
+    box = np.full(w.numel(), np.inf)
+    box[:nz] = distribution.BOX["other"]
+    box[:3] = distribution.BOX["offset"], distribution.BOX["offset"], distribution.BOX["twist"]
+    return block, start, box
+
+
+def block_size(mech: Mechanism, model: str) -> int:
+    """Unknowns of one pose's block in the NLP: none for the paper's closed form, the elastica's
+    zeta, the general block's w."""
+    if not mech.is_paper_layout:
+        return general_block(mech)[0].size1_in(0)
+    return 0 if model == "linear" else mech.elastica_nodes + 6
+
+
+def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
+    """The pose (theta_s, theta_p) of the design v (consts: spring_constants of v), w its block."""
+    K, l0, h0, beta0, C0 = consts
+    m, h = mech.payload.nominal
+    t0, a, b = v["t0"], v["base_radius"], v["platform_radius"]
+    d, r = v["wire_diameter"], v["coil_radius"]
+    q = ca.vertcat(ts, tp, t0, m, h, a, b)
+    if not mech.is_paper_layout:
+        return _general_state(mech, q, consts, d, r, w)
+    spr = ca.vertcat(K, l0, beta0)
+    if model == "elastica":
+        eqs, T, s0, F1, M, s, ds = _elastica_block(*_elastica_args(mech))[0].call([w, q, spr])
+        disc = ca.SX(0, 1)
+    else:
+        T, s0, F1, M, _, _, disc = _pose_function(mech.gravity).call([q, spr])
+        t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
+        s, ds = spring_model.linear_shape(t, M, F1, s0, K * (l0 - t0), beta0 * t0 / l0, t0)
+        eqs = ca.SX(0, 1)
+    base, top = _cable_ends(q, s0, a, b)
+    return PoseState(q, T, eqs, disc, s0, base, top,
+                     lambda: _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, base, top))
+
+
+def _general_state(mech, q, consts, d, r, w) -> PoseState:
+    K, l0, h0, beta0, C0 = consts
+    theta_s, theta_p, t0, a, b = q[0], q[1], q[2], q[5], q[6]
+    eqs, T, px, py, psi, F_tip, M_tip = general_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0, C0)])
+    layout = general.layout_of(mech)
+    base_u, plat_u = layout.arrays()
+    p = ca.vertcat(px, py, t0)
+    top = general.platform_rotation(theta_s, theta_p, psi) @ (b * ca.DM(plat_u)) + ca.repmat(p, 1, layout.n)
+    base = a * ca.DM(base_u)
+
+    def spine():
+        F2, beta = K * (l0 - t0), beta0 * t0 / l0
+        t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
+        # The linear spine's graph in each base plane (general.py): (p_x, F_x, M_y), (p_y, F_y, -M_x).
+        x, dx = spring_model.linear_shape(t, M_tip[1], F_tip[0], px, F2, beta, t0)
+        y, dy = spring_model.linear_shape(t, -M_tip[0], F_tip[1], py, F2, beta, t0)
+        pts = ca.vertcat(x, y, t)
+        tan = ca.vertcat(dx, dy, ca.DM.ones(1, SAMPLES + 1))
+        arm = ca.repmat(p, 1, SAMPLES + 1) - pts
+        F = ca.repmat(F_tip, 1, SAMPLES + 1)
+        moment = ca.repmat(M_tip, 1, SAMPLES + 1) + ca.vertcat(arm[1, :] * F[2, :] - arm[2, :] * F[1, :],
+                                                               arm[2, :] * F[0, :] - arm[0, :] * F[2, :],
+                                                               arm[0, :] * F[1, :] - arm[1, :] * F[0, :])
+        tt = ca.sum1(tan * tan)
+        bend2 = ca.sum1(moment * moment) - ca.sum1(moment * tan) ** 2 / tt       # |m_b|^2
+        axial = -ca.sum1(F * tan) / ca.sqrt(tt)
+        rows = [_clearance_rows(mech, d, r, pts, base, top)]
+        M_ref = float(spring_model.compression_load(mech.spring, mech.t0)) * mech.t0
+        rows += _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref)
+        return ca.vertcat(*rows)
+    return PoseState(q, T, eqs, ca.SX(0, 1), None, base, top, spine)
+
+
+def _clearance_rows(mech, d, r, pts, base, top):
+    """Per cable and point: the squared distance from the point to the cable's segment over the
+    clearance asked for (r + d/2 + limits.clearance + CLEARANCE_ALLOWANCE) squared, less one."""
+    need = r + d / 2 + mech.limits.clearance + CLEARANCE_ALLOWANCE
+    n_pts = pts.size2()
+    rows = []
+    for i in range(base.size2()):
+        A = base[:, i]
+        AB = top[:, i] - A
+        rel = pts - ca.repmat(A, 1, n_pts)
+        u = ca.fmin(ca.fmax((AB.T @ rel) / ca.dot(AB, AB), 0), 1)
+        gap = rel - AB @ u
+        rows.append((ca.sum1(gap * gap) / need ** 2 - 1).T)            # >= 0 at every point
+    return ca.vertcat(*rows)
+
+
+def _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref):
+    """The stress and coil-gap limits as bounds on the bending moment |m_b| (3D spine): each
+    limit allows |m_b| <= B (B from the axial load for the stress, from the compression for the
+    gap), held as B >= 0 and B^2 - |m_b|^2 >= 0 (smooth where |m_b| crosses zero), over M_ref."""
+    sp = mech.spring
+    K, l0, h0, beta0, _ = consts
+    D = 2 * r
+    rows = []
+    if sp.max_shear_stress is not None:
+        allowed = ((1 - STRESS_ALLOWANCE) * sp.max_shear_stress * math.pi * d ** 3 / limits.wahl_factor(D / d)
+                   - 8 * axial * D) / 16
+        rows += [(allowed / M_ref).T, ((allowed ** 2 - bend2) / M_ref ** 2).T]
+    allowed = beta0 * (t0 / l0 - d / h0 - STRESS_ALLOWANCE) / r
+    rows += [(allowed / M_ref).T, ((allowed ** 2 - bend2) / M_ref ** 2).T]
+    return rows
+
+
+def _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, base, top):
+    """The limits at one pose of the paper's layout as constraint rows g >= 0 (m, Pa / scale, m):
+    clearance at the points, stress and coil gap on both sides, in the limits.py definitions
+    (module docstring); s, ds: the centreline and its slope at the SAMPLES + 1 points of [0, t0]."""
+    sp = mech.spring
+    K, l0, h0, beta0, _ = consts
+    theta_s, t0 = q[0], q[2]
+    F2 = K * (l0 - t0)
+    t = t0 * ca.DM(np.linspace(0.0, 1.0, SAMPLES + 1)).T
+    moment = M + F2 * (s0 - s) + F1 * (t0 - t)
+    axial = (F2 - F1 * ds) / ca.sqrt(1 + ds ** 2)
+    e_s, _, _ = geometry.bending_frame(theta_s)
+    pts = ca.vertcat(e_s[0] * s, e_s[1] * s, t)                        # 3 x S+1
+    rows = [_clearance_rows(mech, d, r, pts, base, top)]
+    D = 2 * r
+    wahl = limits.wahl_factor(D / d)
+    lam = t0 / l0
+    for sign in (1, -1):
+        if sp.max_shear_stress is not None:
+            tau = wahl * (8 * axial * D + 16 * sign * moment) / (math.pi * d ** 3)
+            rows.append((1 - STRESS_ALLOWANCE - tau / sp.max_shear_stress).T)
+        coil = h0 * (lam - r * sign * moment / beta0) - d
+        rows.append((coil - STRESS_ALLOWANCE * h0).T / h0)
+    return ca.vertcat(*rows)
+
+
+def _cable_ends(q, s0, a, b):
+    """Base and platform anchors (3 x 4 each) of the paper's layout at the pose q = (theta_s,
+    theta_p, t0, ...) with the offset s0 (the platform's origin s0 e_s + t0 e_z, no twist)."""
+    e_s, _, _ = geometry.bending_frame(q[0])
+    arms = geometry.rotation(q[0], q[1]) @ (b * geometry.DIRECTIONS)
+    return a * ca.DM(geometry.DIRECTIONS), arms + ca.repmat(s0 * e_s + ca.vertcat(0, 0, q[2]), 1, 4)
+
+
+def cable_pair(mech: Mechanism, st: PoseState, pair, params):
+    """The cable-cable distance of one pair at one pose as a row >= 0: the squared distance between
+    P_i(s) and P_j(t), params = (s, t) the closest points' parameters the check grid found, less
+    (cable_diameter + CABLE_ALLOWANCE)^2, over the config's a^2; pair (one-hot over pairs(N))
+    picks (i, j)."""
+    n = st.base.size2()
+    i, j = (ca.DM(np.eye(n)[list(v)].T) @ pair for v in zip(*pairs(n)))      # one-hot over the cables
+    P = st.base @ i + params[0] * (st.top - st.base) @ i
+    Q = st.base @ j + params[1] * (st.top - st.base) @ j
+    need = mech.limits.cable_diameter + CABLE_ALLOWANCE
+    return (ca.sumsqr(P - Q) - need ** 2) / mech.base_radius ** 2
+
+
+def init_block(mech: Mechanism, model: str, q, consts):
+    """A block's start at the pose q (7) of the design (consts): none for the closed form."""
+    K, l0, _, beta0, C0 = consts
+    if not mech.is_paper_layout:
+        return general_block(mech)[1].call([q, ca.vertcat(K, l0, beta0, C0)])[0]
+    if model == "elastica":
+        return _elastica_block(*_elastica_args(mech))[1].call([q, ca.vertcat(K, l0, beta0)])[0]
+    return type(q)(0, 1)
+
+
+def block_box(mech: Mechanism, model: str) -> np.ndarray:
+    """Bounds |w| <= box of one block (scaled units; inf where free)."""
+    if not mech.is_paper_layout:
+        return general_block(mech)[2]
+    return np.full(block_size(mech, model), np.inf)

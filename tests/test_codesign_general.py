@@ -1,0 +1,237 @@
+"""Co-design of layouts other than the paper's (issue 14): the general linear spine's pose blocks
+(three cables square, six under the min-norm KKT) against the production solve and limits.py,
+exact derivatives, and the optima against design.py's general design and an independent search."""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import yaml
+
+import neckopt
+from conftest import ROOT, neighbours
+from neckopt import codesign, codesign_pose, limits, statics
+from neckopt.config import InputError
+from neckopt.design import design, general_check_grid, general_kind, general_minmax_value, limits_at
+
+CONFIG = ROOT / "configs" / "gao2012_codesign.yaml"
+
+LAYOUTS = ("tri120", "hex60")
+
+
+def _codesign_config(tmp_path_factory, layout: str, **limits_):
+    """configs/gao2012_codesign.yaml (spring, limits, bounds) on the layout of configs/<layout>.yaml."""
+    cfg = yaml.safe_load(CONFIG.read_text())
+    cfg["geometry"]["cable_angles_deg"] = yaml.safe_load((ROOT / "configs" / f"{layout}.yaml").read_text())[
+        "geometry"]["cable_angles_deg"]
+    cfg["name"] = f"{layout}_codesign"
+    cfg["limits"].update(limits_)
+    path = tmp_path_factory.mktemp(layout) / f"{layout}_codesign.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return neckopt.load_config(path)
+
+
+@pytest.fixture(scope="module", params=LAYOUTS)
+def mech(request, tmp_path_factory):
+    return _codesign_config(tmp_path_factory, request.param)
+
+
+@pytest.fixture(scope="module")
+def tri(tmp_path_factory):
+    """The shipped configs/tri120_codesign.yaml: gao2012_codesign.yaml on tri120's layout."""
+    shipped = neckopt.load_config(ROOT / "configs" / "tri120_codesign.yaml")
+    assert shipped.replace(name="", source="") == _codesign_config(tmp_path_factory, "tri120").replace(name="", source="")
+    return shipped
+
+
+@pytest.fixture(scope="module")
+def tri_optimum(tri):
+    res = codesign.codesign(tri, "minmax", "max")
+    assert res.success, res.message
+    return res
+
+
+POSES = ((0.7, math.radians(18)), (2.0, math.radians(12)), (4.1, math.radians(20)))
+
+
+def _design_x(mech, scale=1.0):
+    sp_ = codesign.space(mech)
+    start = codesign.start_values(mech)
+    return sp_, np.array([start[n] * (scale if n != "active_coils" else 1.0) / codesign.SCALE[n] for n in sp_.free])
+
+
+def test_block__solved__is_the_production_solve_and_its_limits(mech):
+    """At the config's design (its spring by the formulas), each pose's block started by Newton
+    solves its equations; its tensions are the production solve's (three cables: the unique
+    ones; six: the min-norm, whose limits do not bind here), and the margins its rows imply are
+    limits.margins' (an independent numpy construction of the 3D centreline, refined between
+    its samples): clearance to the rows' spacing error, stress and coil gap to 1e-4 relative."""
+    sp_, x0 = _design_x(mech)
+    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
+    values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
+    at = codesign.mechanism_of(mech, values, True)
+    sp, lim = at.spring, mech.limits
+    ts, tp = (np.array(v) for v in zip(*POSES))
+    sols = statics.solve_poses(at, ts, tp)
+    assert sols.success.all() and sols.feasible.all()
+    marg = sols.margins
+    block = codesign_pose.general_block(mech)[0]
+    K, l0, h0, beta0, C0 = codesign.spring_constants(sp, values, False)
+    S = codesign_pose.SAMPLES + 1
+    M_ref = float(mech.spring.rate * (mech.spring.free_length - mech.t0)) * mech.t0
+    wahl = limits.wahl_factor(2 * sp.coil_radius / sp.wire_diameter)
+    for k, (s_, p_) in enumerate(POSES):
+        w = np.array(init(x0, [s_, p_, 1.0])).ravel()
+        q7 = [s_, p_, at.t0, *mech.payload.nominal, at.base_radius, at.platform_radius]
+        eqs, T = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0, C0])[:2])
+        assert np.abs(eqs).max() < 1e-10
+        np.testing.assert_allclose(T, sols.tensions[k], rtol=1e-9)
+        rows = np.array(spine(x0, [s_, p_, 1.0], w)[0]).ravel()
+        n = at.n_cables
+        clear = rows[:n * S].reshape(n, S)
+        need = sp.coil_radius + sp.wire_diameter / 2 + lim.clearance + codesign_pose.CLEARANCE_ALLOWANCE
+        clearance = (need * np.sqrt(clear.min() + 1)) - need + codesign_pose.CLEARANCE_ALLOWANCE
+        assert clearance == pytest.approx(marg.clearance[k], abs=3e-6)
+        bound, square = (rows[n * S + i * S:n * S + (i + 1) * S] for i in range(2))
+        bend = np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
+        tau = ((1 - codesign_pose.STRESS_ALLOWANCE) * sp.max_shear_stress
+               - 16 * wahl * (bound * M_ref - bend) / (math.pi * sp.wire_diameter ** 3))
+        assert sp.max_shear_stress - tau.max() == pytest.approx(marg.shear_stress[k], rel=1e-4)
+        # the coil gap's bound is one row: the linear spine's compression is uniform along it
+        assert len(rows) == (n + 3) * S + 1
+        bound, square = rows[(n + 2) * S], rows[(n + 2) * S + 1:]
+        bend = np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
+        gap = h0 * (at.t0 / l0 - sp.coil_radius * bend / beta0) - sp.wire_diameter
+        assert gap.min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
+
+
+def test_constraint_jacobian_matches_finite_differences(mech):
+    """Every row's derivatives in the design x and the block w by central differences (the block
+    perturbed off its solution: any point will do)."""
+    sp_, x0 = _design_x(mech, 1.02)
+    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
+    q = np.array([0.9, math.radians(17), 1.0])
+    n_pairs = len(codesign_pose.pairs(mech.n_cables))
+    qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
+    w0 = np.array(init(x0, q)).ravel() * 1.01
+    assert len(w0) == codesign_pose.block_size(mech, "linear") == 3 + mech.n_cables + (6 if mech.n_cables > 3 else 0)
+    y0 = np.r_[x0, w0]
+    for f, args in ((node, (q, 25.0)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
+        def call(y):
+            return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):]]))
+        Y = ca.MX.sym("y", len(y0))
+        J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))
+        h = 1e-6
+        fd = np.column_stack([(np.array(call(ca.DM(y0 + h * e))).ravel() - np.array(call(ca.DM(y0 - h * e))).ravel())
+                              / (2 * h) for e in np.eye(len(y0))])
+        np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("objective", ["minmax", "average"])
+def test_anchors_only_is_the_general_radii_design(layout, objective):
+    """With the config's spring and no spring limit, the co-design is design.py's general design
+    over (a, b) -- its own NLP over the Newton systems: the two codes agree. min-max T_sum has its
+    optimum inside the box (a = 33.9 mm on tri120), the average T_max at the box's corner."""
+    mech = neckopt.load_config(ROOT / "configs" / f"{layout}.yaml")
+    measure = "sum" if objective == "minmax" else "max"
+    res = codesign.codesign(mech, objective, measure)
+    ref = design(mech, objective, measure)
+    assert res.success, res.message
+    assert res.value == pytest.approx(ref.value, rel=1e-6)
+    assert res.variables["base_radius"] == pytest.approx(ref.a, abs=2e-6)
+    assert res.variables["platform_radius"] == pytest.approx(ref.b, abs=2e-6)
+
+
+def _feasible(mech, values):
+    """An independent evaluation: the production solve on the general check grid, the limits by
+    limits.margins, the pose-free limits by hand, the min-max by design.py's general search."""
+    at = codesign.mechanism_of(mech, values, True)
+    sp = at.spring
+    ts, tp = general_check_grid(at)
+    s = statics.solve_poses(at, ts, tp)
+    F2 = sp.rate * (sp.free_length - at.t0)
+    index = 2 * sp.coil_radius / sp.wire_diameter
+    ok = (s.success.all() and s.feasible.all() and F2 >= mech.min_compression
+          and 4 * math.pi ** 2 * sp.beta0 * at.t0 / sp.free_length / at.t0 ** 2 >= mech.limits.buckling_margin * F2
+          and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
+    return at, bool(ok)
+
+
+def test_codesign_meets_every_limit__and_no_feasible_neighbour_is_better(tri, tri_optimum):
+    """Three cables, spring and anchors free: the optimum meets every limit on the whole
+    workspace (limits_at) and the check grid; random feasible perturbations (within the bounds)
+    are no better by design.py's general min-max (grid and local search)."""
+    opt = tri_optimum
+    at, ok = _feasible(tri, opt.variables)
+    assert ok
+    assert opt.limits["binding_limits"] == []
+    assert {"shear_stress", "min_compression"} <= set(opt.active_constraints)
+    kind = general_kind(at, "linear", None)[1]
+    assert general_minmax_value(at, "max", "linear", kind, at.base_radius, at.platform_radius) == pytest.approx(
+        opt.value, rel=1e-7)
+    rng = np.random.default_rng(5)
+    sp_ = codesign.space(tri)
+    tried = 0
+    for v in neighbours(tri, sp_, opt.variables, rng, 16):
+        at, ok = _feasible(tri, v)
+        if ok:
+            tried += 1
+            assert general_minmax_value(at, "max", "linear", kind, at.base_radius,
+                                        at.platform_radius) >= opt.value * (1 - 1e-6)
+    assert tried >= 4
+
+
+def test_average_codesign_is_the_production_quadrature(tri):
+    """Three cables, spring and anchors free, the average T_max (a block and a level at each of
+    256 nodes): the NLP's value is the production's quadrature at its design, every limit holds."""
+    from neckopt.design import general_average_value
+    res = codesign.codesign(tri, "average", "max")
+    assert res.success, res.message
+    at = codesign.mechanism_of(tri, res.variables, True)
+    kind = general_kind(at, "linear", None)[1]
+    value = float(general_average_value(at, "max", "linear", kind, [at.base_radius], [at.platform_radius])[0])
+    assert res.value == pytest.approx(value, rel=1e-9)
+    assert res.limits["binding_limits"] == []
+
+
+def test_clearance_sets_the_three_cable_optimum(tmp_path_factory, tri_optimum):
+    """A clearance the free optimum misses (its least clearance is ~12.6 mm): the co-design meets
+    it at its bound (production margins) and pays for it in T_max."""
+    wide = _codesign_config(tmp_path_factory, "tri120", clearance=0.02)
+    res = codesign.codesign(wide, "minmax", "max")
+    assert res.success, res.message
+    assert "clearance" in res.active_constraints
+    at = codesign.mechanism_of(wide, res.variables, True)
+    m = statics.solve_poses(at, *general_check_grid(at)).margins
+    assert -1e-9 <= np.nanmin(m.clearance) <= 2e-5
+    assert limits_at(at, "linear", None, at.base_radius, at.platform_radius)["binding_limits"] == []
+    assert res.value > tri_optimum.value
+
+
+def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
+    """Six cables whose neighbours must keep 35 mm apart (the free optimum's radii leave ~30 mm):
+    the co-design holds the closest pair's distance at its bound, by a brute-force sampling of the
+    segments at the check grid's closest pose."""
+    apart = _codesign_config(tmp_path_factory, "hex60", cable_diameter=0.035)
+    res = codesign.codesign(apart, "minmax", "max")
+    assert res.success, res.message
+    assert "cable_distance" in res.active_constraints
+    assert res.cable_cuts and all(len(c) == 4 + 15 and sum(c[2:-2]) == 1 for c in res.cable_cuts)
+    at = codesign.mechanism_of(apart, res.variables, True)
+    sols = statics.solve_poses(at, *general_check_grid(at))
+    k = int(np.nanargmin(sols.margins.cable_distance))
+    base, top = limits.anchors(at, sols, limits.tip_wrench(sols)[2])
+    u = np.linspace(0.0, 1.0, 801)
+    pts = base[k][:, None, :] + u[None, :, None] * (top[k] - base[k])[:, None, :]        # N x 801 x 3
+    brute = min(np.linalg.norm(pts[i][:, None] - pts[j][None], axis=-1).min() for i, j in codesign_pose.pairs(6))
+    assert 0.035 - 1e-7 <= brute <= 0.035 + 3 * codesign_pose.CABLE_ALLOWANCE + 1e-6
+
+
+def test_other_spines_on_general_layouts_are_refused(mech):
+    with pytest.raises(InputError, match="linear spine"):
+        codesign.codesign(mech, "minmax", "max", model="elastica")
+    with pytest.raises(InputError, match="spines"):
+        codesign.codesign(mech, "minmax", "max", model="rod")
