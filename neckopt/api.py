@@ -17,7 +17,7 @@ from .statics import METHODS, MODELS, solve, solve_grid, solve_poses, uses_gener
 from .distribution import DISTRIBUTIONS, check_distribution, default_distribution
 from .general import planar_exists
 from .design import DesignResult, design, design_files, scan as design_scan, surface as design_surface
-from .codesign import CodesignResult, codesign, space as codesign_space
+from .codesign import CodesignResult, check_options as codesign_check, codesign, space as codesign_space
 from .limits import Margins, margins
 from .study import run_study
 from .workspace import WorkspaceResult, analyse as workspace, layout_symmetries, parse_grid
@@ -90,7 +90,7 @@ def yaml_text(data: dict) -> str:
 
 
 __all__ = ["WORKSPACE_FILES", "check_output_dir", "check_output_file", "design_record",
-           "workspace_failures", "workspace_summary", "bench_machine", "bench_markdown", "bench_run", "PROTOTYPE_CONFIG", "DesignResult", "design", "CodesignResult", "codesign", "codesign_space", "Margins", "margins", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
+           "workspace_failures", "workspace_summary", "bench_machine", "bench_markdown", "bench_run", "PROTOTYPE_CONFIG", "DesignResult", "design", "CodesignResult", "codesign", "codesign_check", "codesign_space", "Margins", "margins", "design_files", "design_scan", "design_surface", "parse_grid", "run_study", "Progress", "WorkspaceResult", "markdown_table", "table", "workspace", "workspace_files",
            "write_files", "ConfigError", "InputError", "Mechanism", "METHODS", "MODELS", "Solution", "Solutions",
            "describe", "load_config", "solve", "solve_grid", "solve_poses", "solution_text", "solutions_csv",
            "to_json", "write_atomic", "yaml_text", "DERIVED_UNITS", "DISTRIBUTIONS", "check_distribution", "default_distribution",

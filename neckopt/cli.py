@@ -369,10 +369,10 @@ def _cmd_design(args) -> int:
 
 def _cmd_codesign(args, mech) -> int:
     """`design` on a config whose `design:` bounds spring variables: the co-design (issue 14)."""
-    if args.model not in (None, "linear", "elastica") or args.distribution not in (None, "planar"):
-        raise api.InputError(f"{args.config}: design.*_bounds of the spring: co-design runs on the linear "
-                             f"spine or the elastica with the planar distribution (got --model {args.model}, "
-                             f"--distribution {args.distribution})")
+    try:
+        api.codesign_check(mech, args.model, args.distribution)
+    except api.InputError as err:
+        raise api.InputError(f"{args.config}: design.*_bounds of the spring (co-design): {err}") from None
     api.codesign_space(mech)
     if args.out:
         api.check_output_dir(args.out, ("codesign.json",))

@@ -406,6 +406,15 @@ def held_tensions(at: Mechanism, sols) -> np.ndarray:
     return T[0]
 
 
+def check_text(mech: Mechanism) -> str:
+    """The check grid in words (reports)."""
+    from .design import GENERAL_CHECK, _check_axes
+    if mech.is_paper_layout:
+        s, p = _check_axes(mech)
+        return f"{len(s)} x {len(p)} poses of the reduced workspace"
+    return f"{GENERAL_CHECK[0]} x {GENERAL_CHECK[1]} poses over one period of the layout"
+
+
 def _pose(sols, k):
     return float(sols.theta_s[k]), float(sols.theta_p[k])
 
@@ -519,8 +528,8 @@ class _Blocks:
     """The pose blocks of the NLP's slots (nw x k per family of slots: objective nodes, tension,
     spine-limit and cable-distance slots), in the NLP's x after the design and the levels."""
 
-    def __init__(self, init: ca.Function, nw: int, sizes: tuple):
-        self.init, self.nw = init, nw
+    def __init__(self, init: ca.Function, nw: int, sizes: tuple, box: np.ndarray):
+        self.init, self.nw, self.box = init, nw, box
         self.W = [np.zeros((nw, k)) for k in sizes]
         self.poses = [np.full((2, k), np.nan) for k in sizes]
         self.total = nw * sum(sizes)
@@ -533,7 +542,9 @@ class _Blocks:
             new = ~np.all(now == seen, axis=0)
             if self.nw and new.any():
                 q = np.vstack([now[:, new], np.zeros(int(new.sum()))])
-                W[:, new] = np.array(self.init.map(int(new.sum()))(xd, q))
+                # within the blocks' bounds (a start Newton lost is IPOPT's to mend, not its to reject)
+                start = np.nan_to_num(np.array(self.init.map(int(new.sum()))(xd, q)))
+                W[:, new] = np.clip(start, -self.box[:, None], self.box[:, None])
             seen[:] = now
         return np.concatenate([head] + [W.T.ravel() for W in self.W])
 
@@ -542,6 +553,24 @@ class _Blocks:
         for W in self.W:
             W[:] = tail[at:at + W.size].reshape(W.shape[1], self.nw).T
             at += W.size
+
+
+def check_options(mech: Mechanism, model: str | None, distribution: str | None) -> None:
+    """InputError unless the co-design can run the spine `model` under `distribution` (None: the
+    layout's default) on this layout: the linear spine everywhere, the elastica on the paper's
+    layout; the layout's default distribution (the paper's planar one, SPEC 2; min-norm elsewhere,
+    whose tensions the NLP holds with its limits not binding)."""
+    from .distribution import default_distribution
+    model = model or "linear"
+    if model not in MODELS:
+        raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
+    if model != "linear" and not mech.is_paper_layout:
+        raise InputError(f"model {model!r}: the co-design of {mech.name} ({mech.n_cables} cables) runs on the linear "
+                         "spine (the elastica's pose blocks with the spring symbolic exist for the paper's layout only)")
+    own = default_distribution(mech)
+    if distribution not in (None, own):
+        raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
+                         f"default distribution, {own!r}")
 
 
 def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
@@ -567,11 +596,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
-    if model not in MODELS:
-        raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
-    if model != "linear" and not mech.is_paper_layout:
-        raise InputError(f"model {model!r}: the co-design of {mech.name} ({mech.n_cables} cables) runs on the linear "
-                         "spine (the elastica's pose blocks with the spring symbolic exist for the paper's layout only)")
+    check_options(mech, model, None)
     if mech.is_paper_layout:
         return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))
     t_start = time.perf_counter()
@@ -622,7 +647,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[5], block_size(mech, model),
-                     (len(qs), CAPACITY, SPINE_SLOTS, n_cable))
+                     (len(qs), CAPACITY, SPINE_SLOTS, n_cable), box)
     x = np.concatenate([x0, levels])
     value = grid_value = continuous_value = math.nan
     scale = np.array([SCALE[n] for n in sp_.free])
@@ -793,7 +818,7 @@ def files(c: Comparison) -> dict[str, str | bytes]:
             markdown_table(HEADER, rows), "",
             "Margins are the least over the 36 x 10 workspace grid (SI: ≥ 0 where the limit holds; "
             "the buckling column is F2_cr / F2 less the required margin). `value` is the objective on "
-            "design.py's check grid (46 x 40 poses of the reduced workspace) for the config, and the NLP's "
+            f"design.py's check grid ({check_text(m)}) for the config, and the NLP's "
             "for the optima: the maximum over the check grid refined by design.py's local search between "
             f"its poses (anchors only: grid {c.anchors.grid_value:.7g} N, continuous "
             f"{c.anchors.continuous_value:.7g} N; co-design: grid {c.codesign.grid_value:.7g} N, continuous "

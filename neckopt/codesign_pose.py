@@ -35,12 +35,16 @@ from .config import Mechanism
 
 #: Points of the centreline per pose at which the NLP imposes the spine's limits.
 SAMPLES = 64
-#: The clearance between the NLP's points: the distance to a segment varies between points h apart
-#: by at most h^2 (1/d + kappa) / 8 -- 2.4e-6 m at the prototype's bounds (h = 1.6 mm, d >= 2 cm,
-#: kappa <= 15 /m); asked for on top of the limit, so the smooth centreline meets it.
+#: The clearance between the NLP's points, asked for on top of the limit. A bound of the distance's
+#: dip between points h apart, h^2 (1/d + kappa) / 8, is 1.5e-5 m at the prototype's bounds (h =
+#: t0 / 64 = 1.3 mm, d >= 2 cm, kappa <= 15 /m); the dip met is far smaller (the cables nearly
+#: parallel to the spine, the least distance at its ends): the rows and limits.margins' refined
+#: minimum agree to 6e-8 m (tests/test_codesign_general.py). Either way the exchange's check by
+#: limits.margins decides: a design whose rows hold but whose check fails is not returned.
 CLEARANCE_ALLOWANCE = 5e-6
 #: Relative allowance for the stress and the coil gap between the points (their profiles are
-#: smooth, with relative variation (k h)^2 / 8 < 1e-4 at k = sqrt(F2 / beta) < 50 /m).
+#: smooth; the rows' extremes and limits.margins' refined ones agree to 2e-5 relative; the
+#: check decides, as for the clearance).
 STRESS_ALLOWANCE = 1e-4
 #: Asked for on top of limits.cable_diameter (m): the rows hold the distance at fixed closest
 #: points, which overestimates the segments' distance at the next design by second-order terms.
@@ -268,6 +272,9 @@ def _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref):
     K, l0, h0, beta0, _ = consts
     D = 2 * r
     rows = []
+    # The axial load signed (limits.shear_stress takes |F|), as on the paper's layout's rows: under
+    # the preload it is a compression; where it were not, the rows would allow more stress than
+    # limits.py counts, and the exchange's check by limits.margins would refuse the design.
     if sp.max_shear_stress is not None:
         allowed = ((1 - STRESS_ALLOWANCE) * sp.max_shear_stress * math.pi * d ** 3 / limits.wahl_factor(D / d)
                    - 8 * axial * D) / 16

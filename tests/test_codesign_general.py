@@ -21,11 +21,12 @@ CONFIG = ROOT / "configs" / "gao2012_codesign.yaml"
 LAYOUTS = ("tri120", "hex60")
 
 
-def _codesign_config(tmp_path_factory, layout: str, **limits_):
-    """configs/gao2012_codesign.yaml (spring, limits, bounds) on the layout of configs/<layout>.yaml."""
+def _codesign_config(tmp_path_factory, layout: str, geometry=None, **limits_):
+    """configs/gao2012_codesign.yaml (spring, limits, bounds) on the layout of configs/<layout>.yaml
+    (or on `geometry`'s keys)."""
     cfg = yaml.safe_load(CONFIG.read_text())
-    cfg["geometry"]["cable_angles_deg"] = yaml.safe_load((ROOT / "configs" / f"{layout}.yaml").read_text())[
-        "geometry"]["cable_angles_deg"]
+    cfg["geometry"].update(geometry or {"cable_angles_deg": yaml.safe_load(
+        (ROOT / "configs" / f"{layout}.yaml").read_text())["geometry"]["cable_angles_deg"]})
     cfg["name"] = f"{layout}_codesign"
     cfg["limits"].update(limits_)
     path = tmp_path_factory.mktemp(layout) / f"{layout}_codesign.yaml"
@@ -68,6 +69,22 @@ def test_block__solved__is_the_production_solve_and_its_limits(mech):
     ones; six: the min-norm, whose limits do not bind here), and the margins its rows imply are
     limits.margins' (an independent numpy construction of the 3D centreline, refined between
     its samples): clearance to the rows' spacing error, stress and coil gap to 1e-4 relative."""
+    _block_against_production(mech)
+
+
+def test_block_on_a_skewed_four_cable_layout_with_radius_lists(tmp_path_factory):
+    """The same on four cables at uneven angles, the platform anchors turned 20 deg against the
+    base's (a twist of degrees) and a radius per base anchor (scaled by their mean)."""
+    skew = _codesign_config(tmp_path_factory, "skew4", geometry={
+        "cable_angles_deg": [80, 170, 260, 350], "platform_angles_deg": [100, 190, 280, 10],
+        "base_radius": [0.06, 0.055, 0.06, 0.065]})
+    assert not skew.is_paper_layout and skew.n_cables == 4
+    twist = _block_against_production(skew)
+    assert np.abs(twist).max() > math.radians(1)
+
+
+def _block_against_production(mech):
+    """The block test's checks at POSES; returns the production twist there."""
     sp_, x0 = _design_x(mech)
     node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
@@ -105,6 +122,7 @@ def test_block__solved__is_the_production_solve_and_its_limits(mech):
         bend = np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
         gap = h0 * (at.t0 / l0 - sp.coil_radius * bend / beta0) - sp.wire_diameter
         assert gap.min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
+    return sols.out_of_plane("twist")
 
 
 def test_constraint_jacobian_matches_finite_differences(mech):
@@ -133,16 +151,23 @@ def test_constraint_jacobian_matches_finite_differences(mech):
 @pytest.mark.parametrize("objective", ["minmax", "average"])
 def test_anchors_only_is_the_general_radii_design(layout, objective):
     """With the config's spring and no spring limit, the co-design is design.py's general design
-    over (a, b) -- its own NLP over the Newton systems: the two codes agree. min-max T_sum has its
-    optimum inside the box (a = 33.9 mm on tri120), the average T_max at the box's corner."""
+    over (a, b) -- its own NLP over the Newton systems, from its own starts: the two codes agree,
+    also from the config's start alone (the co-design's second start is design.py's answer).
+    min-max T_sum has its optimum inside the box in a, the average T_max at the box's corner."""
     mech = neckopt.load_config(ROOT / "configs" / f"{layout}.yaml")
     measure = "sum" if objective == "minmax" else "max"
-    res = codesign.codesign(mech, objective, measure)
     ref = design(mech, objective, measure)
-    assert res.success, res.message
-    assert res.value == pytest.approx(ref.value, rel=1e-6)
-    assert res.variables["base_radius"] == pytest.approx(ref.a, abs=2e-6)
-    assert res.variables["platform_radius"] == pytest.approx(ref.b, abs=2e-6)
+    lo, hi = mech.base_radius_bounds
+    if objective == "minmax":
+        assert lo + 1e-3 < ref.a < hi - 1e-3
+    else:
+        assert ref.a == pytest.approx(hi) and ref.b == pytest.approx(mech.platform_radius_bounds[1])
+    for res in (codesign.codesign(mech, objective, measure),
+                codesign._codesign(mech, objective, measure, 20, "linear", codesign.start_values(mech))):
+        assert res.success, res.message
+        assert res.value == pytest.approx(ref.value, rel=1e-6)
+        assert res.variables["base_radius"] == pytest.approx(ref.a, abs=2e-6)
+        assert res.variables["platform_radius"] == pytest.approx(ref.b, abs=2e-6)
 
 
 def _feasible(mech, values):
@@ -198,8 +223,10 @@ def test_average_codesign_is_the_production_quadrature(tri):
 
 
 def test_clearance_sets_the_three_cable_optimum(tmp_path_factory, tri_optimum):
-    """A clearance the free optimum misses (its least clearance is ~12.6 mm): the co-design meets
-    it at its bound (production margins) and pays for it in T_max."""
+    """A clearance the free optimum misses (20 mm more than its 1 mm leaves free): the co-design
+    meets it at its bound (production margins) and pays for it in T_max."""
+    free = tri_optimum.limits["min_limit_margins"]["clearance"]
+    assert 0.005 < free < 0.019                        # the 1 mm limit, not 20 mm, holds there
     wide = _codesign_config(tmp_path_factory, "tri120", clearance=0.02)
     res = codesign.codesign(wide, "minmax", "max")
     assert res.success, res.message
@@ -212,9 +239,9 @@ def test_clearance_sets_the_three_cable_optimum(tmp_path_factory, tri_optimum):
 
 
 def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
-    """Six cables whose neighbours must keep 35 mm apart (the free optimum's radii leave ~30 mm):
-    the co-design holds the closest pair's distance at its bound, by a brute-force sampling of the
-    segments at the check grid's closest pose."""
+    """Six cables whose neighbours must keep 35 mm apart (with 60 deg between them, anchors at the
+    30 mm bound leave about 30 mm): the co-design holds the closest pair's distance at its bound,
+    by a brute-force sampling of the segments at the check grid's closest pose."""
     apart = _codesign_config(tmp_path_factory, "hex60", cable_diameter=0.035)
     res = codesign.codesign(apart, "minmax", "max")
     assert res.success, res.message
@@ -235,3 +262,19 @@ def test_other_spines_on_general_layouts_are_refused(mech):
         codesign.codesign(mech, "minmax", "max", model="elastica")
     with pytest.raises(InputError, match="spines"):
         codesign.codesign(mech, "minmax", "max", model="rod")
+
+
+def test_cli_codesigns_a_general_layout_under_its_own_distribution(capsys, tri_optimum):
+    """`neckopt design` on configs/tri120_codesign.yaml: min-norm (the layout's default) runs and
+    gives the API's optimum; planar, which that layout has not, is one line and exit 2."""
+    import json
+    from conftest import run
+    config = ROOT / "configs" / "tri120_codesign.yaml"
+    code, out, err = run(capsys, "design", config, "--objective", "minmax", "--measure", "max",
+                         "--distribution", "min-norm", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["success"] and d["value"] == pytest.approx(tri_optimum.value, rel=1e-9)
+    code, out, err = run(capsys, "design", config, "--objective", "minmax", "--measure", "max",
+                         "--distribution", "planar")
+    assert code == 2 and "min-norm" in err and len(err.strip().splitlines()) == 1

@@ -109,9 +109,13 @@ def test_symmetry__quarter_turns_roll_and_mirror_swaps_tensions__paper_layout(me
 
 def _ipopt_floor(mech, name):
     """IPOPT stops at 1e-12 on equations scaled by F2 (problem.py): near a straight spring, where
-    s0, F1 and M vanish with theta_p, that absolute accuracy, not the relative one, is what is left."""
+    s0, F1 and M vanish with theta_p, that absolute accuracy, not the relative one, is what is left.
+    Towards the critical load the system's least singular value falls as (F2_cr - F2) / F2_cr, so
+    an equation residual moves the solution by F2_cr / (F2_cr - F2) times as much (1.07 at the
+    prototype; 11 at K = 32586 N/m, t0 = l0 / 2, where IPOPT's s0 is 2e-13 m off at 0.006 deg)."""
     F2 = mech.spring.rate * (mech.spring.free_length - mech.t0)
-    return 1e-12 * {"s0": mech.t0, "F1": F2, "M": F2 * mech.t0}[name]
+    critical = neckopt.spring.critical_load(mech.spring, mech.t0)
+    return 1e-12 * critical / (critical - F2) * {"s0": mech.t0, "F1": F2, "M": F2 * mech.t0}[name]
 
 
 @PROPERTY
