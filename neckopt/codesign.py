@@ -147,12 +147,7 @@ def mechanism_of(mech: Mechanism, v: dict, spring_free: bool) -> Mechanism:
         K, l0, h0, _, _ = spring_constants(sp, v, True)
         sp = dataclasses.replace(sp, free_length=l0, pitch=h0, coil_radius=v["coil_radius"],
                                  wire_diameter=v["wire_diameter"], rate=K)
-    # A per-cable radius list scales with its mean (the design's a, b: general.layout_of).
-    scaled = lambda radii, new, old: None if radii is None else tuple(r * new / old for r in radii)
-    return mech.replace(base_radius=v["base_radius"], platform_radius=v["platform_radius"], t0=v["t0"],
-                        base_radii=scaled(mech.base_radii, v["base_radius"], mech.base_radius),
-                        platform_radii=scaled(mech.platform_radii, v["platform_radius"], mech.platform_radius),
-                        spring=sp, spring_bounds=())
+    return mech.with_radii(v["base_radius"], v["platform_radius"], t0=v["t0"], spring=sp, spring_bounds=())
 
 
 def _wire_volume(v):
@@ -379,7 +374,7 @@ def _check(mech, sp_, values, objective, measure, model="linear"):
         value = float(measure_of(qsol.tensions, measure) @ w)
     else:
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
-    return at, sols, meas, value, held_tensions(at, sols)
+    return (at, sols, meas, value, *held_tensions(at, sols))
 
 
 def check_grid(mech: Mechanism):
@@ -394,16 +389,18 @@ def nodes(mech: Mechanism, measure: str):
     return quadrature(mech, 16, 16) if mech.is_paper_layout else general_nodes(mech, *GENERAL_NODES[measure])
 
 
-def held_tensions(at: Mechanism, sols) -> np.ndarray:
-    """The tensions the NLP's blocks hold at the check poses: the production's, except for a
-    redundant general layout, whose blocks hold the least-norm distribution without its limits
-    (codesign_pose) -- the production min-norm wherever that is within the limits."""
+def held_tensions(at: Mechanism, sols) -> tuple:
+    """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
+    except for a redundant general layout, whose blocks hold the least-norm distribution without
+    its limits (codesign_pose), the production min-norm wherever that is within the limits -- and
+    off the paper's layout design.py's Newton tensions and blocks there (the worst-pose search's
+    start; None on the paper's layout)."""
     from .design import general_kind, general_tensions
-    if at.is_paper_layout or at.n_cables == 3:
-        return sols.tensions
-    T, _ = general_tensions(at, "linear", general_kind(at, "linear", None)[1], sols.theta_s, sols.theta_p,
+    if at.is_paper_layout:
+        return sols.tensions, None
+    T, W = general_tensions(at, "linear", general_kind(at, "linear", None)[1], sols.theta_s, sols.theta_p,
                             [at.base_radius], [at.platform_radius])
-    return T[0]
+    return (sols.tensions if at.n_cables == 3 else T[0]), (T[0], W)
 
 
 def check_text(mech: Mechanism) -> str:
@@ -437,16 +434,15 @@ def _worst_poses(mech, sols, meas, T, objective, active, value):
     return [_pose(sols, k) for k in dict.fromkeys(add) if _pose(sols, k) not in active]
 
 
-def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[float, float, float]:
+def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
-    production worst-pose search (design._continuous_max, or _general_worst off the paper's layout)
-    at the designed mechanism `at`."""
-    from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions
+    production worst-pose search (design._continuous_max, or _general_worst off the paper's layout,
+    from held_tensions' Newton tensions and blocks) at the designed mechanism `at`."""
+    from .design import _cell, _continuous_max, _general_worst, general_kind
     if not at.is_paper_layout:
-        kind = general_kind(at, model, None)[1]
         a, b = at.base_radius, at.platform_radius
-        T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [a], [b])
-        return _general_worst(at, measure, model, kind, a, b, sols.theta_s, sols.theta_p, T[0], W, _cell(at))
+        return _general_worst(at, measure, model, general_kind(at, model, None)[1], a, b, sols.theta_s,
+                              sols.theta_p, *newton, _cell(at))
     return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
                            sols.theta_p, sols.tensions)
 
@@ -699,11 +695,11 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
-        at, sols, meas, grid_value, held = _check(mech, sp_, values, objective, measure, model)
+        at, sols, meas, grid_value, held, newton = _check(mech, sp_, values, objective, measure, model)
         new = _worst_poses(mech, sols, meas, held, objective, active, value)
         if objective == "minmax" and not new:
             # Between the grid's poses: design.py's local worst-pose search at the design.
-            continuous = _continuous_worst(at, measure, sols, model)
+            continuous = _continuous_worst(at, measure, sols, model, newton)
             continuous_value = continuous[0]
             if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
                 new.append(continuous[1:])
@@ -764,7 +760,7 @@ def compare(mech: Mechanism, objective: str = "minmax", measure: str = "max") ->
     """The config's design against the anchors-only optimum and the co-design (same limits)."""
     from .design import limits_at
     as_is = dataclasses.replace(space(mech), spring_free=False)      # the config's own spring
-    _, _, _, value, _ = _check(mech, as_is, start_values(mech), objective, measure)
+    value = _check(mech, as_is, start_values(mech), objective, measure)[3]
     anchors = codesign(mech.replace(spring_bounds=tuple(b for b in mech.spring_bounds if b[0] == "t0")),
                        objective, measure)
     return Comparison(mech, objective, measure, value, limits_at(mech, "linear", None, mech.base_radius,

@@ -220,10 +220,10 @@ def _general_state(mech, q, consts, d, r, w) -> PoseState:
     theta_s, theta_p, t0, a, b = q[0], q[1], q[2], q[5], q[6]
     eqs, T, px, py, psi, F_tip, M_tip = general_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0, C0)])
     layout = general.layout_of(mech)
-    base_u, plat_u = layout.arrays()
     p = ca.vertcat(px, py, t0)
-    top = general.platform_rotation(theta_s, theta_p, psi) @ (b * ca.DM(plat_u)) + ca.repmat(p, 1, layout.n)
-    base = a * ca.DM(base_u)
+    V, _, _ = general.cables(layout, general.platform_rotation(theta_s, theta_p, psi), p, a, b)
+    base = a * ca.DM(layout.arrays()[0])
+    top = base - V                                   # the platform anchors R b_i + p
 
     def spine():
         F2, beta = K * (l0 - t0), beta0 * t0 / l0

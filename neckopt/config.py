@@ -165,6 +165,13 @@ class Mechanism:
     def replace(self, **changes: Any) -> "Mechanism":
         return dataclasses.replace(self, **changes)
 
+    def with_radii(self, a: float, b: float, **changes: Any) -> "Mechanism":
+        """The config with the anchor radius scales a, b (a per-cable radius list scales with its
+        mean, as designs move it) and any other `changes`."""
+        scaled = lambda radii, new, old: None if radii is None else tuple(r * new / old for r in radii)
+        return self.replace(base_radius=a, platform_radius=b, base_radii=scaled(self.base_radii, a, self.base_radius),
+                            platform_radii=scaled(self.platform_radii, b, self.platform_radius), **changes)
+
     @property
     def n_cables(self) -> int:
         return len(self.cable_angles)

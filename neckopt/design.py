@@ -970,10 +970,7 @@ def limits_at(mech: Mechanism, model: str, distribution: str | None, a: float, b
     from .workspace import grid_angles
     if not (math.isfinite(a) and math.isfinite(b)):
         return {}
-    scaled = lambda radii, new, old: None if radii is None else tuple(r * new / old for r in radii)
-    at = mech.replace(base_radius=a, platform_radius=b,
-                      base_radii=scaled(mech.base_radii, a, mech.base_radius),
-                      platform_radii=scaled(mech.platform_radii, b, mech.platform_radius))
+    at = mech.with_radii(a, b)
     ts, tp = grid_angles(*LIMITS_GRID, mech.theta_p_max)
     sols = solve_grid(at, ts, tp, model=model, distribution=distribution)
     return {**limits.summary(sols.margins, sols.success), "grid": list(LIMITS_GRID),
