@@ -270,7 +270,7 @@ def _design_outputs(mech: Mechanism, objective: str, measure: str, model: str):
     out = {"design_a": res.a, "design_b": res.b, "design_value": res.value, "design_iterations": res.iterations,
            "design_status": res.status}
     ok = api.design_record(res)["success"]
-    at = mech.replace(base_radius=res.a, platform_radius=res.b, base_radii=None, platform_radii=None)
+    at = mech.with_radii(res.a, res.b)
     return out, ([] if ok else [f"design {objective}/{measure}: {res.status}"]), (at if ok else None)
 
 

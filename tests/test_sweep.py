@@ -320,3 +320,17 @@ def test_sweep__shipped_tolerance_study__plans_the_papers_optimum():
     nominal = p.cases[0].mechanism
     assert (nominal.base_radius, nominal.platform_radius) == (0.03418, 0.03)
     assert len(p.cases) == 201 and p.spec.seed == 7
+
+
+def test_sweep__design_case__keeps_a_radius_list_in_its_ratios():
+    """A designed case's mechanism (its workspace stage runs on it) keeps a per-cable radius list
+    in its ratios, scaled to the design's radii (the design moves the lists' means)."""
+    from neckopt import load_config
+    tri = load_config(ROOT / "configs" / "tri120.yaml")
+    lists = tri.replace(base_radii=(0.055, 0.06, 0.065))          # mean 0.06 m, the config's a
+    out, why, at = sweep._design_outputs(lists, "minmax", "max", "linear")
+    assert at is not None, why
+    assert at.base_radius == out["design_a"] and at.platform_radius == out["design_b"]
+    np.testing.assert_allclose(np.array(at.base_radii) / at.base_radius, np.array(lists.base_radii) / 0.06,
+                               rtol=1e-12)
+    assert at.platform_radii is None
