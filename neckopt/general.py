@@ -168,6 +168,12 @@ def frame_components(theta_s, F_tip, M_tip, px, py):
             -(M_tip[0] * cs + M_tip[1] * ss), M_tip[2])
 
 
+def straight_tensions(layout: Layout, F2, m, gravity, t0, a, b):
+    """Tensions (1 x N) of a straight-spine start: equal shares of F2 - m g along the vertical."""
+    V0, l0s, _ = cables(layout, ca.DM.eye(3), ca.vertcat(0, 0, t0), a, b)
+    return (F2 - m * gravity) / layout.n * l0s / ca.fmax(-V0[2, :], 1e-3 * t0)
+
+
 REPORT = ("s0", "s_perp", "twist", "F1", "F_perp", "F2", "M", "M_perp", "M_z", "T", "l", "r", "spine_r")
 
 
@@ -261,8 +267,7 @@ def _build_general(mech: Mechanism, spine: str) -> GeneralModel:
 
     # A straight-spine start: no offset or twist; the tensions carry F2 - m g vertically.
     F2 = spring.compression_load(mech.spring, t0)
-    V0, l0s, _ = cables(layout, ca.DM.eye(3), ca.vertcat(0, 0, t0), a, b)
-    T0 = (F2 - m * mech.gravity) / N * l0s / ca.fmax(-V0[2, :], 1e-3 * t0)
+    T0 = straight_tensions(layout, F2, m, mech.gravity, t0, a, b)
     lead = [0, 0, 0] if spine == "linear" else [0, 0, 0, 0, 0, F2, 0, 0, 0]
     z0 = ca.vertcat(*lead, T0.T) / ca.DM(scale)
     start = ca.Function(f"general_{spine}_start", [q], [z0], ["q"], ["zeta"])
