@@ -18,8 +18,10 @@ the spring's constants symbolic, so IPOPT has exact derivatives) or the elastica
 NLP a block of unknowns, the collocated (18) and the in-plane balance as its equations, the spring
 symbolic; started from the linear co-design's optimum), on the paper's layout with the planar
 distribution; on any other layout the general linear spine of SPEC 5, each pose a block held to
-the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system (its design quadrature
-and check grid design.py's general ones, over one period of the layout). The poses' physics is
+the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or the elastica
+where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
+least sum T^2's KKT system) -- the design quadrature and check grid design.py's general ones,
+over one period of the layout. The poses' physics is
 codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
 the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
@@ -75,7 +77,8 @@ CABLE_SLOTS = 6
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
 OBJECTIVES = ("minmax", "average")
-#: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5).
+#: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5): the
+#: linear on every layout, the elastica where the planar distribution exists.
 MODELS = ("linear", "elastica")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
@@ -374,7 +377,7 @@ def _check(mech, sp_, values, objective, measure, model="linear"):
         value = float(measure_of(qsol.tensions, measure) @ w)
     else:
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
-    return (at, sols, meas, value, *held_tensions(at, sols))
+    return (at, sols, meas, value, *held_tensions(at, sols, model))
 
 
 def check_grid(mech: Mechanism):
@@ -389,18 +392,18 @@ def nodes(mech: Mechanism, measure: str):
     return quadrature(mech, 16, 16) if mech.is_paper_layout else general_nodes(mech, *GENERAL_NODES[measure])
 
 
-def held_tensions(at: Mechanism, sols) -> tuple:
+def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
     """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
-    except for a redundant general layout, whose blocks hold the least-norm distribution without
-    its limits (codesign_pose), the production min-norm wherever that is within the limits -- and
-    off the paper's layout design.py's Newton tensions and blocks there (the worst-pose search's
-    start; None on the paper's layout)."""
+    except for a redundant general layout, whose blocks hold the least-norm distribution (min-norm,
+    or the planar one's least sum T^2) without its limits (codesign_pose), the production's
+    wherever that is within the limits -- and off the paper's layout design.py's Newton tensions
+    and blocks there (the worst-pose search's start; None on the paper's layout)."""
     from .design import general_kind, general_tensions
     if at.is_paper_layout:
         return sols.tensions, None
-    T, W = general_tensions(at, "linear", general_kind(at, "linear", None)[1], sols.theta_s, sols.theta_p,
-                            [at.base_radius], [at.platform_radius])
-    return (sols.tensions if at.n_cables == 3 else T[0]), (T[0], W)
+    kind = general_kind(at, model, None)[1]
+    T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [at.base_radius], [at.platform_radius])
+    return (sols.tensions if kind.endswith("square") else T[0]), (T[0], W)
 
 
 def check_text(mech: Mechanism) -> str:
@@ -553,17 +556,16 @@ class _Blocks:
 
 def check_options(mech: Mechanism, model: str | None, distribution: str | None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
-    layout's default) on this layout: the linear spine everywhere, the elastica on the paper's
-    layout; the layout's default distribution (the paper's planar one, SPEC 2; min-norm elsewhere,
-    whose tensions the NLP holds with its limits not binding)."""
-    from .distribution import default_distribution
+    layout's default) on this layout: the linear spine everywhere under the layout's default
+    distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
+    with its limits not binding); the elastica under the planar distribution, on the paper's
+    layout and on the others where planar exists (general.planar_exists)."""
+    from .distribution import check_distribution, default_distribution
     model = model or "linear"
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
-    if model != "linear" and not mech.is_paper_layout:
-        raise InputError(f"model {model!r}: the co-design of {mech.name} ({mech.n_cables} cables) runs on the linear "
-                         "spine (the elastica's pose blocks with the spring symbolic exist for the paper's layout only)")
-    own = default_distribution(mech)
+    # The elastica is the planar graph form: its layout's distribution is planar (where it exists).
+    own = check_distribution(mech, None, model) if model == "elastica" else default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
                          f"default distribution, {own!r}")
@@ -578,12 +580,13 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     mech : the config; `design:` bounds the free variables.
     objective : "minmax" (largest over the workspace) or "average" (over the quadrature).
     measure : "max" (T_max) or "sum" (T_sum).
-    model : the spine, "linear" (the closed form) or "elastica" (each pose of the NLP carries the
-        collocated (18) as a block of unknowns and equations, the spring symbolic; it starts from
-        the linear co-design's optimum, whose IPOPT iterations and seconds the result includes, not
-        its rounds).
+    model : the spine, "linear" (the closed form; the general linear spine off the paper's layout)
+        or "elastica" (each pose of the NLP carries the collocated (18) as a block of unknowns and
+        equations, the spring symbolic, under the planar distribution: the paper's layout and the
+        others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
+        iterations and seconds the result includes, not its rounds).
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
-    also from the radii of design.py's general design at the config's spring (the general
+    (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
     start, 69.488 N at the other), and the better optimum is returned.
     """
@@ -593,7 +596,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
     check_options(mech, model, None)
-    if mech.is_paper_layout:
+    if mech.is_paper_layout or model != "linear":
+        # The elastica's starts from the linear co-design's optimum, which took the better start.
         return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))
     t_start = time.perf_counter()
     runs = [_codesign(mech, objective, measure, max_rounds, model, start_values(mech))]

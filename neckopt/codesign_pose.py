@@ -12,6 +12,11 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
   which is the production min-norm wherever that solution is within the limits (distribution.py);
   a design where the limits would have to bind somewhere is outside the NLP's set (a bilevel
   problem it does not solve).
+* Any other layout where the planar distribution exists, elastica: a block w = zeta = (s0, F1,
+  M, the profile at the nodes, T) held to the planar system's equations (the in-plane balance,
+  the collocated (18), the two odd rows; distribution.planar_elastica_equations) -- square for
+  four cables, for N > 4 with the KKT system of the least sum T^2 -- and the limits in the
+  bending plane, as on the paper's layout.
 
 The spring enters as K, l0, beta0 (and C0: the twist) expressions of the design; the scales of
 the equations are the config's (F0 = K (l0 - t0), L0 = t0), fixed numbers, as in general.py.
@@ -115,14 +120,19 @@ def _elastica_block(gravity: float, n: int, F0: float, L0: float) -> tuple[ca.Fu
     eqs = ca.vertcat(planar[0], planar[1], planar[2] / t0,
                      spring_model.elastica_residual(nodes, M, F1, s0, F2, beta, t0, theta_p, n)) / F0
     T, _ = model_mod.parametric_function("tensions", gravity)(theta_s, theta_p, t0, s0, S, delta, a, b, K, l0, beta0)
-    L = spring_model.interpolation_matrix(n, np.linspace(0.0, 1.0, SAMPLES + 1))
-    shape = (ca.DM(L) @ nodes).T, (ca.DM(L @ spring_model.chebyshev_differentiation(n)) @ nodes).T / t0
-    block = ca.Function("codesign_elastica", [w, q, spr], [eqs, T, s0, F1, M, *shape])
+    block = ca.Function("codesign_elastica", [w, q, spr], [eqs, T, s0, F1, M, *_sampled(nodes, n, t0)])
     _, s0_l, F1_l, M_l, S_l, delta_l, _ = _pose_function(gravity).call([q, spr])
     profile = spring_model.linear_profile(ca.DM(spring_model.chebyshev_nodes(n)) * t0, M_l, F1_l, s0_l, F2, beta, t0)
     start = ca.Function("codesign_elastica_start", [q, spr],
                         [ca.vertcat(s0_l, F1_l, M_l, S_l, delta_l, profile) / scale])
     return block, start
+
+
+def _sampled(nodes, n: int, t0):
+    """The collocated profile s and its slope ds/dt at the SAMPLES + 1 points of [0, t0] (rows),
+    from its values at the n + 1 Chebyshev nodes (the nodes' interpolant)."""
+    L = spring_model.interpolation_matrix(n, np.linspace(0.0, 1.0, SAMPLES + 1))
+    return (ca.DM(L) @ nodes).T, (ca.DM(L @ spring_model.chebyshev_differentiation(n)) @ nodes).T / t0
 
 
 def _elastica_args(mech: Mechanism) -> tuple:
@@ -160,34 +170,84 @@ def _general_block(mech: Mechanism):
     eqs = distribution.kkt_equations(g, zeta, w[nz:], slice(nz - N, nz)) if kkt else g
     block = ca.Function(f"codesign_general_{N}", [w, q, spr], [eqs, T, px, py, psi, F_tip, M_tip])
 
-    # The start: the straight spine (general.py's), least-squares multipliers, Newton in theta_p.
-    J = ca.jacobian(g, zeta)
-    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(6), J @ ca.gradient(0.5 * ca.sumsqr(zeta[nz - N:]), zeta))
-    multipliers = ca.Function("multipliers", [zeta, q, spr], [lam])
-    F2 = K * (l0 - t0)
-    T0 = general.straight_tensions(layout, F2, m, mech.gravity, t0, a, b)
-    straight = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
-    qs = ca.MX.sym("q", len(general.Q_NAMES))
-    sp = ca.MX.sym("spring", 4)
-    G = ca.Function("g", [w, ca.vertcat(q, spr)], [eqs])
-    rf = ca.rootfinder(f"codesign_general_{N}_newton", "newton", G,
-                       {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
-    zs = straight(qs, sp)
-    wk = ca.vertcat(zs, multipliers(zs, qs, sp)) if kkt else zs
-    for k in range(1, START_STEPS + 1):
-        wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
-    start = ca.Function(f"codesign_general_{N}_start", [qs, sp], [wk])
+    # The start: the straight spine (general.py's), Newton continued in theta_p.
+    T0 = general.straight_tensions(layout, K * (l0 - t0), m, mech.gravity, t0, a, b)
+    start = _continued_start(f"codesign_general_{N}", eqs, g, w, nz, N, q, spr,
+                             ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale))
     box = np.full(w.numel(), np.inf)
     box[:nz] = distribution.BOX["other"]
     box[:3] = distribution.BOX["offset"], distribution.BOX["offset"], distribution.BOX["twist"]
     return block, start, box
 
 
+def _continued_start(name: str, eqs, g, w, nz: int, N: int, q, spr, straight) -> ca.Function:
+    """(q, spring) -> w: a block's start, Newton on its equations eqs(w, q, spring) continued in
+    theta_p in START_STEPS steps from the straight spine's zeta `straight` (an expression of q and
+    the spring), with least-squares multipliers of the balance rows g for a KKT block (w longer
+    than zeta: J J^T lambda = -J grad f, f = sum T^2 / 2 of the last N entries of zeta)."""
+    zeta = w[:nz]
+    straight_fn = ca.Function("straight", [q, spr], [straight])
+    J = ca.jacobian(g, zeta)
+    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(g.numel()), J @ ca.gradient(0.5 * ca.sumsqr(zeta[nz - N:]), zeta))
+    multipliers = ca.Function("multipliers", [zeta, q, spr], [lam])
+    qs, sp = ca.MX.sym("q", q.numel()), ca.MX.sym("spring", spr.numel())
+    rf = ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [eqs]),
+                       {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
+    zs = straight_fn(qs, sp)
+    wk = ca.vertcat(zs, multipliers(zs, qs, sp)) if w.numel() > nz else zs
+    for k in range(1, START_STEPS + 1):
+        wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
+    return ca.Function(f"{name}_start", [qs, sp], [wk])
+
+
+def planar_elastica_block(mech: Mechanism) -> tuple[ca.Function, ca.Function, np.ndarray]:
+    """The elastica's pose block on a layout other than the paper's where the planar distribution
+    exists (distribution._planar_elastica, the spring symbolic): `block` (w, q[7], spring[3] = K,
+    l0, beta0) -> (equations, T[1xN], s0, F1, M, s, s' at the SAMPLES + 1 points of [0, t0]),
+    `start` (q, spring) -> w and the bounds of w. w = zeta = (s0, F1, M, s[n+1], T) held to
+    distribution.planar_elastica_equations -- square for four cables (the paper's mechanism
+    turned), for N >= 5 with the least sum T^2's KKT system (w = (zeta, lambda)), the planar
+    distribution's. Its start: Newton from the straight spine, continued in theta_p."""
+    return _planar_elastica_block(general.physics(mech))
+
+
+@functools.lru_cache(maxsize=8)
+def _planar_elastica_block(mech: Mechanism):
+    n, N = mech.elastica_nodes, mech.n_cables
+    scale = distribution.planar_elastica_scale(mech)
+    nz = len(scale)
+    w0 = ca.SX.sym("w", nz)
+    q, spr = ca.SX.sym("q", len(general.Q_NAMES)), ca.SX.sym("spring", 3)
+    t0, m, a, b = q[2], q[3], q[5], q[6]
+    K, l0, beta0 = ca.vertsplit(spr)
+    F2 = K * (l0 - t0)
+    g, (s0, F1, M, nodes, T, _, _) = distribution.planar_elastica_equations(mech, w0 * ca.DM(scale), q, F2,
+                                                                           beta0 * t0 / l0)
+    kkt = N > 4
+    w = ca.vertcat(w0, ca.SX.sym("lam", g.numel())) if kkt else w0
+    eqs = distribution.kkt_equations(g, w0, w[nz:], slice(nz - N, nz)) if kkt else g
+    block = ca.Function(f"codesign_planar_elastica_{N}", [w, q, spr],
+                        [eqs, T.T, s0, F1, M, *_sampled(nodes, n, t0)])
+    T0 = general.straight_tensions(general.layout_of(mech), F2, m, mech.gravity, t0, a, b)
+    start = _continued_start(f"codesign_planar_elastica_{N}", eqs, g, w, nz, N, q, spr,
+                             ca.vertcat(ca.DM.zeros(n + 4), T0.T) / ca.DM(scale))
+    box = np.full(w.numel(), np.inf)
+    box[:nz] = distribution.BOX["other"]
+    box[0] = distribution.BOX["offset"]
+    return block, start, box
+
+
+def _layout_block(mech: Mechanism, model: str):
+    """(block, start, box) of a layout other than the paper's: the planar elastica's or the
+    general linear spine's."""
+    return planar_elastica_block(mech) if model == "elastica" else general_block(mech)
+
+
 def block_size(mech: Mechanism, model: str) -> int:
     """Unknowns of one pose's block in the NLP: none for the paper's closed form, the elastica's
     zeta, the general block's w."""
     if not mech.is_paper_layout:
-        return general_block(mech)[0].size1_in(0)
+        return _layout_block(mech, model)[0].size1_in(0)
     return 0 if model == "linear" else mech.elastica_nodes + 6
 
 
@@ -199,6 +259,8 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     d, r = v["wire_diameter"], v["coil_radius"]
     q = ca.vertcat(ts, tp, t0, m, h, a, b)
     if not mech.is_paper_layout:
+        if model == "elastica":
+            return _planar_elastica_state(mech, q, consts, d, r, w)
         return _general_state(mech, q, consts, d, r, w)
     spr = ca.vertcat(K, l0, beta0)
     if model == "elastica":
@@ -216,13 +278,10 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
 
 def _general_state(mech, q, consts, d, r, w) -> PoseState:
     K, l0, h0, beta0, C0 = consts
-    theta_s, theta_p, t0, a, b = q[0], q[1], q[2], q[5], q[6]
+    t0 = q[2]
     eqs, T, px, py, psi, F_tip, M_tip = general_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0, C0)])
-    layout = general.layout_of(mech)
     p = ca.vertcat(px, py, t0)
-    V, _, _ = general.cables(layout, general.platform_rotation(theta_s, theta_p, psi), p, a, b)
-    base = a * ca.DM(layout.arrays()[0])
-    top = base - V                                   # the platform anchors R b_i + p
+    base, top = _layout_ends(mech, q, psi, p)
 
     def spine():
         F2, beta = K * (l0 - t0), beta0 * t0 / l0
@@ -245,6 +304,23 @@ def _general_state(mech, q, consts, d, r, w) -> PoseState:
         rows += _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref)
         return ca.vertcat(*rows)
     return PoseState(q, T, eqs, ca.SX(0, 1), None, base, top, spine)
+
+
+def _layout_ends(mech, q, psi, p):
+    """Base and platform anchors (3 x N each) of a general layout at the pose q with the twist psi
+    and the platform's origin p."""
+    layout = general.layout_of(mech)
+    V, _, _ = general.cables(layout, general.platform_rotation(q[0], q[1], psi), p, q[5], q[6])
+    base = q[5] * ca.DM(layout.arrays()[0])
+    return base, base - V                            # the platform anchors R b_i + p
+
+
+def _planar_elastica_state(mech, q, consts, d, r, w) -> PoseState:
+    K, l0, _, beta0, _ = consts
+    eqs, T, s0, F1, M, s, ds = planar_elastica_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0)])
+    base, top = _layout_ends(mech, q, 0, ca.vertcat(s0 * ca.cos(q[0]), s0 * ca.sin(q[0]), q[2]))
+    return PoseState(q, T, eqs, ca.SX(0, 1), s0, base, top,
+                     lambda: _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, base, top))
 
 
 def _clearance_rows(mech, d, r, pts, base, top):
@@ -334,7 +410,8 @@ def init_block(mech: Mechanism, model: str, q, consts):
     """A block's start at the pose q (7) of the design (consts): none for the closed form."""
     K, l0, _, beta0, C0 = consts
     if not mech.is_paper_layout:
-        return general_block(mech)[1].call([q, ca.vertcat(K, l0, beta0, C0)])[0]
+        spr = ca.vertcat(K, l0, beta0) if model == "elastica" else ca.vertcat(K, l0, beta0, C0)
+        return _layout_block(mech, model)[1].call([q, spr])[0]
     if model == "elastica":
         return _elastica_block(*_elastica_args(mech))[1].call([q, ca.vertcat(K, l0, beta0)])[0]
     return type(q)(0, 1)
@@ -343,5 +420,5 @@ def init_block(mech: Mechanism, model: str, q, consts):
 def block_box(mech: Mechanism, model: str) -> np.ndarray:
     """Bounds |w| <= box of one block (scaled units; inf where free)."""
     if not mech.is_paper_layout:
-        return general_block(mech)[2]
+        return _layout_block(mech, model)[2]
     return np.full(block_size(mech, model), np.inf)

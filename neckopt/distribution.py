@@ -624,19 +624,43 @@ def _odd_rows(mech: Mechanism, T, lengths, theta_s):
 def _planar_elastica(mech: Mechanism) -> PlanarSystem:
     """The planar system with the paper's graph-form elastica (18) as the spine, collocated as on
     the paper's layout (model.build_elastica, mech.elastica_nodes = n): zeta = (s0, F1, M,
-    s[n+1], T) scaled; the in-plane balance (1')-(2') with F_tip = F1 e_s - F2 e_z, M_tip = M
-    omega and F2 = K (l0 - t0), the n + 3 collocation and end rows, the two odd rows: n + 8
-    equations in n + 4 + N unknowns. Its report's spine residual is |(18)| between the nodes."""
-    layout = general.layout_of(mech)
-    N, n = layout.n, mech.elastica_nodes
-    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
-    scale = np.r_[0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, np.full(n + 1, 0.1 * L0), np.full(N, F0 / N)]
+    s[n+1], T) scaled (planar_elastica_scale); planar_elastica_equations at the config's spring.
+    Its report's spine residual is |(18)| between the nodes."""
+    n = mech.elastica_nodes
+    scale = planar_elastica_scale(mech)
     nz = len(scale)
     zeta, q = ca.SX.sym("zeta", nz), ca.SX.sym("q", len(general.Q_NAMES))
-    theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
-    z = zeta * ca.DM(scale)
-    s0, F1, M, s, T = z[0], z[1], z[2], z[3:n + 4], z[n + 4:]
+    t0 = q[2]
     F2, beta = spring.compression_load(mech.spring, t0), spring.rigidity(mech.spring, t0)
+    g, (s0, F1, M, s, T, lengths, r6) = planar_elastica_equations(mech, zeta * ca.DM(scale), q, F2, beta)
+    residual = ca.Function("planar_elastica_residual", [zeta, q], [g], ["zeta", "q"], ["g"])
+    zero = ca.SX(0)
+    report = ca.Function("planar_elastica_report", [zeta, q],
+                         [s0, zero, zero, F1, zero, F2, M, zero, zero, T.T, lengths, ca.mmax(ca.fabs(r6)),
+                          spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
+                         ["zeta", "q"], list(REPORT))
+    return PlanarSystem("elastica", mech.n_cables, nz, int(g.numel()), slice(n + 4, nz), residual,
+                        None, None, None, scale, report)
+
+
+def planar_elastica_scale(mech: Mechanism) -> np.ndarray:
+    """z = scale * zeta of the planar elastica: (s0, F1, M, s[n+1], T) in the config's F0, L0 = t0."""
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    return np.r_[0.1 * L0, 0.1 * F0, 0.1 * F0 * L0, np.full(mech.elastica_nodes + 1, 0.1 * L0),
+                 np.full(mech.n_cables, F0 / mech.n_cables)]
+
+
+def planar_elastica_equations(mech: Mechanism, z, q, F2, beta):
+    """The planar elastica's equations at z = (s0, F1, M, s[n+1], T) (SI) and the pose q, the
+    spring's compression F2 and rigidity beta given (numbers, or the co-design's expressions):
+    the in-plane balance (1')-(2') with F_tip = F1 e_s - F2 e_z, M_tip = M omega, the n + 3
+    collocation and end rows of (18), the two odd rows -- n + 8 equations, scaled by the config's
+    F0 = K (l0 - t0) and L0 = t0 -- and (s0, F1, M, s, T, lengths, the six balance components)."""
+    layout = general.layout_of(mech)
+    n = mech.elastica_nodes
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
+    s0, F1, M, s, T = z[0], z[1], z[2], z[3:n + 4], z[n + 4:]
     cs, ss = ca.cos(theta_s), ca.sin(theta_s)
     F_tip, M_tip = ca.vertcat(F1 * cs, F1 * ss, -F2), ca.vertcat(-M * ss, M * cs, 0)
     R = general.platform_rotation(theta_s, theta_p, 0)
@@ -645,14 +669,7 @@ def _planar_elastica(mech: Mechanism) -> PlanarSystem:
     inplane = ca.vertcat((cs * r6[0] + ss * r6[1]) / F0, r6[2] / F0, (-ss * r6[3] + cs * r6[4]) / (F0 * L0))
     spine_rows = spring.elastica_residual(s, M, F1, s0, F2, beta, t0, theta_p, n) / (F0 * L0)
     g = ca.vertcat(inplane, spine_rows, _odd_rows(mech, T.T, lengths, theta_s))
-    residual = ca.Function("planar_elastica_residual", [zeta, q], [g], ["zeta", "q"], ["g"])
-    zero = ca.SX(0)
-    report = ca.Function("planar_elastica_report", [zeta, q],
-                         [s0, zero, zero, F1, zero, F2, M, zero, zero, T.T, lengths, ca.mmax(ca.fabs(r6)),
-                          spring.elastica_offnode_residual(s, M, F1, s0, F2, beta, t0, n)],
-                         ["zeta", "q"], list(REPORT))
-    return PlanarSystem("elastica", N, nz, int(g.numel()), slice(n + 4, nz), residual, None, None, None, scale,
-                        report)
+    return g, (s0, F1, M, s, T, lengths, r6)
 
 
 def _elastica_start(mech: Mechanism, zeta_lin, q):

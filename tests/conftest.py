@@ -44,6 +44,25 @@ def neighbours(mech, space, values: dict, rng, n: int):
         yield onto_preload(mech, v)
 
 
+def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
+    """Every co-design slot Function's rows (codesign._slot_functions: node, slot, spine, pairs)
+    differentiated in the design x and the pose block w, against central differences at (x0, w0)
+    (any point will do: the block need not solve its pose)."""
+    import casadi as ca
+    import numpy as np
+    node, slot, spine, _, pairs, _ = slot_functions
+    y0 = np.r_[x0, w0]
+    for f, args in ((node, (q, 25.0)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
+        def call(y):
+            return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):]]))
+        Y = ca.MX.sym("y", len(y0))
+        J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))
+        h = 1e-6
+        fd = np.column_stack([(np.array(call(ca.DM(y0 + h * e))).ravel() - np.array(call(ca.DM(y0 - h * e))).ravel())
+                              / (2 * h) for e in np.eye(len(y0))])
+        np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
 def run(capsys, *argv):
     """main(argv) as the command line runs it: (exit code, stdout, stderr)."""
     from neckopt.cli import main

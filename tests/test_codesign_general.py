@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 import yaml
 
 import neckopt
-from conftest import ROOT, neighbours
+from conftest import ROOT, neighbours, slot_jacobians_match_differences
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
 from neckopt.design import design, general_check_grid, general_kind, general_minmax_value, limits_at
@@ -129,22 +128,14 @@ def test_constraint_jacobian_matches_finite_differences(mech):
     """Every row's derivatives in the design x and the block w by central differences (the block
     perturbed off its solution: any point will do)."""
     sp_, x0 = _design_x(mech, 1.02)
-    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
+    fns = codesign._slot_functions(mech, sp_, "minmax", "max")
+    init = fns[5]
     q = np.array([0.9, math.radians(17), 1.0])
     n_pairs = len(codesign_pose.pairs(mech.n_cables))
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
     w0 = np.array(init(x0, q)).ravel() * 1.01
     assert len(w0) == codesign_pose.block_size(mech, "linear") == 3 + mech.n_cables + (6 if mech.n_cables > 3 else 0)
-    y0 = np.r_[x0, w0]
-    for f, args in ((node, (q, 25.0)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
-        def call(y):
-            return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):]]))
-        Y = ca.MX.sym("y", len(y0))
-        J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))
-        h = 1e-6
-        fd = np.column_stack([(np.array(call(ca.DM(y0 + h * e))).ravel() - np.array(call(ca.DM(y0 - h * e))).ravel())
-                              / (2 * h) for e in np.eye(len(y0))])
-        np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
+    slot_jacobians_match_differences(fns, x0, w0, q, qc)
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -258,8 +249,13 @@ def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
 
 
 def test_other_spines_on_general_layouts_are_refused(mech):
-    with pytest.raises(InputError, match="linear spine"):
-        codesign.codesign(mech, "minmax", "max", model="elastica")
+    """The rod everywhere; the elastica (the planar graph form) where the planar distribution does
+    not exist -- three cables; on six it runs (tests/test_codesign_planar.py)."""
+    if mech.n_cables == 3:
+        with pytest.raises(InputError, match="planar distribution exists"):
+            codesign.codesign(mech, "minmax", "max", model="elastica")
+    else:
+        codesign.check_options(mech, "elastica", None)
     with pytest.raises(InputError, match="spines"):
         codesign.codesign(mech, "minmax", "max", model="rod")
 
