@@ -80,6 +80,9 @@ OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5): the
 #: linear on every layout, the elastica where the planar distribution exists.
 MODELS = ("linear", "elastica")
+#: Why the elastica's min-average is not offered on more than four cables.
+AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block at each of the 256 quadrature nodes) did "
+               "not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations in 10 min)")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 #: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
@@ -394,10 +397,11 @@ def nodes(mech: Mechanism, measure: str):
 
 def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
     """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
-    except for a redundant general layout, whose blocks hold the least-norm distribution (min-norm,
-    or the planar one's least sum T^2) without its limits (codesign_pose), the production's
-    wherever that is within the limits -- and off the paper's layout design.py's Newton tensions
-    and blocks there (the worst-pose search's start; None on the paper's layout)."""
+    except under min-norm on a redundant layout, whose blocks hold the least-norm tensions without
+    their limits (codesign_pose), the production's wherever those are within the limits (the
+    planar elastica's least sum T^2 is the production's as it is) -- and off the paper's layout
+    design.py's Newton tensions and blocks there (the worst-pose search's start; None on the
+    paper's layout)."""
     from .design import general_kind, general_tensions
     if at.is_paper_layout:
         return sols.tensions, None
@@ -428,13 +432,30 @@ def _worst_poses(mech, sols, meas, T, objective, active, value):
         k = int(np.nanargmax(np.where(sols.success, meas, np.inf)))
         if not sols.success[k] or meas[k] > value * (1 + 1e-7) + 1e-9:
             add.append(k)
-    viol = np.maximum(lim.tension_min - np.nanmin(T, axis=1),
-                      -np.inf if lim.tension_max is None else np.nanmax(T, axis=1) - lim.tension_max)
+    # An unsolved pose's row is all NaN: no violation to count (its pose is added below).
+    viol = np.maximum(lim.tension_min - np.where(np.isnan(T), np.inf, T).min(axis=1),
+                      -np.inf if lim.tension_max is None else np.where(np.isnan(T), -np.inf, T).max(axis=1)
+                      - lim.tension_max)
     if (viol > 1e-7).any():
         add.append(int(np.argmax(viol)))
     if (~sols.success).any():
         add.append(int(np.flatnonzero(~sols.success)[0]))
     return [_pose(sols, k) for k in dict.fromkeys(add) if _pose(sols, k) not in active]
+
+
+def _lost_pose(sols, active) -> str:
+    """Why the exchange cannot go on where the production solve leaves a check pose unsolved that
+    the NLP holds already (its block solves it: e.g. the elastica's collocation, whose residual
+    between the nodes only the production checks), else ''. The first unsolved pose is the one
+    _worst_poses adds; once held, adding it again would change nothing."""
+    lost = np.flatnonzero(~sols.success)
+    if not len(lost) or _pose(sols, lost[0]) not in active:
+        return ""
+    k = int(lost[0])
+    why = sols.messages[k] if sols.messages and sols.messages[k] else str(sols.status[k])
+    return (f"the production solve leaves {len(lost)} of the check grid's {len(sols.success)} poses unsolved at "
+            f"the NLP's design, which its blocks solve (theta_s {math.degrees(sols.theta_s[k]):.4g} deg, theta_p "
+            f"{math.degrees(sols.theta_p[k]):.4g} deg: {why})")
 
 
 def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> tuple[float, float, float]:
@@ -554,18 +575,32 @@ class _Blocks:
             at += W.size
 
 
-def check_options(mech: Mechanism, model: str | None, distribution: str | None) -> None:
+def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
     layout's default) on this layout: the linear spine everywhere under the layout's default
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
-    layout and on the others where planar exists (general.planar_exists)."""
-    from .distribution import check_distribution, default_distribution
+    layout and on the others where planar exists (general.planar_exists), its min-average with
+    more than four cables excepted (AVERAGE_KKT)."""
+    from .distribution import default_distribution
+    from .general import planar_exists
     model = model or "linear"
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
-    # The elastica is the planar graph form: its layout's distribution is planar (where it exists).
-    own = check_distribution(mech, None, model) if model == "elastica" else default_distribution(mech)
+    if model == "elastica":
+        # The elastica is the planar graph form: it runs under the planar distribution, where that exists.
+        ok, why = planar_exists(mech)
+        if not ok:
+            raise InputError(f"model 'elastica': the co-design of {mech.name} under the elastica needs the planar "
+                             f"distribution, which does not exist there ({why}); use model 'linear'")
+        if distribution not in (None, "planar"):
+            raise InputError(f"distribution {distribution!r}: the elastica's co-design runs under the planar "
+                             "distribution only")
+        if objective == "average" and mech.n_cables > 4:
+            raise InputError(f"objective 'average' with model 'elastica' on {mech.name} ({mech.n_cables} cables): "
+                             f"{AVERAGE_KKT}; use objective 'minmax', or model 'linear'")
+        return
+    own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
                          f"default distribution, {own!r}")
@@ -595,7 +630,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
-    check_options(mech, model, None)
+    check_options(mech, model, None, objective)
     if mech.is_paper_layout or model != "linear":
         # The elastica's starts from the linear co-design's optimum, which took the better start.
         return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))
@@ -700,6 +735,10 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
         at, sols, meas, grid_value, held, newton = _check(mech, sp_, values, objective, measure, model)
+        lost = _lost_pose(sols, active)
+        if lost:
+            status, message = "failed", f"{lost} (round {rounds})"
+            break
         new = _worst_poses(mech, sols, meas, held, objective, active, value)
         if objective == "minmax" and not new:
             # Between the grid's poses: design.py's local worst-pose search at the design.

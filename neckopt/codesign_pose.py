@@ -21,9 +21,10 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
 The spring enters as K, l0, beta0 (and C0: the twist) expressions of the design; the scales of
 the equations are the config's (F0 = K (l0 - t0), L0 = t0), fixed numbers, as in general.py.
 The limits (neckopt/limits.py's definitions) are rows >= 0 at SAMPLES + 1 points of the
-centreline: on the paper's layout in its bending plane (the bending moment signed, a row per side
-of the bend), elsewhere in 3D (the linear spine's graph in both base planes, the bending moment
-across the tangent as its square, so every row is smooth).
+centreline: under the planar distribution (the paper's layout; the elastica elsewhere) in the
+bending plane (the bending moment signed, a row per side of the bend), on the general linear
+spine in 3D (its graph in both base planes, the bending moment across the tangent as its square,
+so every row is smooth).
 """
 from __future__ import annotations
 
@@ -54,7 +55,8 @@ STRESS_ALLOWANCE = 1e-4
 #: Asked for on top of limits.cable_diameter (m): the rows hold the distance at fixed closest
 #: points, which overestimates the segments' distance at the next design by second-order terms.
 CABLE_ALLOWANCE = 1e-6
-#: Continuation steps in theta_p of a general block's start (Newton from the straight spine).
+#: Continuation steps in theta_p of a block's start off the paper's layout (Newton from the
+#: straight spine).
 START_STEPS = 4
 
 
@@ -71,7 +73,7 @@ PAIRS = pairs(4)
 class PoseState:
     """One pose at the design: q = (theta_s, theta_p, t0, m, h, a, b), T (1 x N), the block's
     equations (= 0; none for the closed form), rows >= 0 of the closed form (a real root of (25)),
-    the in-plane offset s0 (the elastica's branch row; None off the paper's layout), the cable
+    the in-plane offset s0 (the elastica's branch row; None on the general linear spine), the cable
     ends (3 x N each) and `spine()`: the spine's limits as rows >= 0."""
     q: object
     T: object
@@ -187,9 +189,8 @@ def _continued_start(name: str, eqs, g, w, nz: int, N: int, q, spr, straight) ->
     than zeta: J J^T lambda = -J grad f, f = sum T^2 / 2 of the last N entries of zeta)."""
     zeta = w[:nz]
     straight_fn = ca.Function("straight", [q, spr], [straight])
-    J = ca.jacobian(g, zeta)
-    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(g.numel()), J @ ca.gradient(0.5 * ca.sumsqr(zeta[nz - N:]), zeta))
-    multipliers = ca.Function("multipliers", [zeta, q, spr], [lam])
+    multipliers = ca.Function("multipliers", [zeta, q, spr],
+                              [distribution.least_squares_multipliers(g, zeta, slice(nz - N, nz))])
     qs, sp = ca.MX.sym("q", q.numel()), ca.MX.sym("spring", spr.numel())
     rf = ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [eqs]),
                        {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
@@ -360,7 +361,8 @@ def _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref):
 
 
 def _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, base, top):
-    """The limits at one pose of the paper's layout as constraint rows g >= 0 (m, Pa / scale, m):
+    """The limits at one pose in its bending plane (the paper's layout; the planar elastica on the
+    others) as constraint rows g >= 0 (m, Pa / scale, m):
     clearance at the points, stress and coil gap on both sides, in the limits.py definitions
     (module docstring); s, ds: the centreline and its slope at the SAMPLES + 1 points of [0, t0]."""
     sp = mech.spring

@@ -117,13 +117,18 @@ def kkt_equations(g, zeta, lam, t_slice):
 
 
 def multipliers(gm, zeta, q):
-    """Least-squares multipliers at zeta: J J^T lambda = -J grad f."""
+    """Least-squares multipliers at zeta of a model's KKT system (least_squares_multipliers)."""
     z = gm.sym("z", gm.nz)
     p = gm.sym("p", len(general.Q_NAMES))
-    J = ca.jacobian(gm.residual(z, p), z)
-    grad = ca.gradient(0.5 * ca.sumsqr(z[gm.t_slice]), z)
-    lam = -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(gm.ng), J @ grad)
-    return ca.Function("multipliers", [z, p], [lam])(zeta, q)
+    return ca.Function("multipliers", [z, p], [least_squares_multipliers(gm.residual(z, p), z, gm.t_slice)])(zeta, q)
+
+
+def least_squares_multipliers(g, zeta, t_slice):
+    """lambda of kkt_equations that best meets its stationarity at zeta: J J^T lambda = -J grad f
+    (J = dg/dzeta, f = sum (T / T_scale)^2 / 2, T = zeta[t_slice])."""
+    J = ca.jacobian(g, zeta)
+    grad = ca.gradient(0.5 * ca.sumsqr(zeta[t_slice]), zeta)
+    return -ca.solve(J @ J.T + 1e-12 * ca.DM.eye(g.numel()), J @ grad)
 
 
 def newton_system(mech: Mechanism, spine: str, kind: str):

@@ -184,6 +184,32 @@ def test_elastica_codesign__judged_by_the_production_elastica(mech, optimum):
     assert lin_ok and lin_value >= res.value * (1 - 1e-7)
 
 
+def test_elastica_codesign__where_the_production_rejects_a_held_pose__fails_with_its_reason(tmp_path, monkeypatch):
+    """A coil radius of 8.1 mm and l0 >= 101.6 mm hold the spring at F2_cr / F2 ~ 2.01, where the
+    collocated (18) (16 nodes) no longer resolves the profile at the larger bends: the production
+    elastica rejects those poses by its residual between the nodes, which the NLP's blocks do not
+    hold. The co-design ends failed, naming a rejected pose and the production's reason -- not
+    solved with unsolved check poses, nor after its rounds ran out; and the production indeed
+    rejects poses at its design while the buckling limit holds there."""
+    monkeypatch.setenv("NECKOPT_JIT", "0")      # a new spring each round: the VM beats compiling
+    cfg = yaml.safe_load(CONFIG.read_text())
+    cfg["design"].update(coil_radius_bounds=[0.0081, 0.0081], free_length_bounds=[0.1016, 0.2])
+    path = tmp_path / "near_buckling.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    near = neckopt.load_config(path)
+    res = codesign.codesign(near, "minmax", "max", model="elastica")
+    assert res.status == "failed" and not res.success
+    assert "unsolved at the NLP's design" in res.message and "collocation unresolved" in res.message
+    at = codesign.mechanism_of(near, res.variables, True)
+    sp = at.spring
+    F2 = sp.rate * (sp.free_length - at.t0)
+    assert 2.0 <= 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) / F2 < 2.1
+    s = statics.solve_poses(at, *_check_grid(at), model="elastica")
+    lost = np.flatnonzero(~s.success)
+    assert len(lost) and all("collocation unresolved" in s.messages[k] for k in lost)
+    assert f"{len(lost)} of the check grid's {len(s.success)} poses" in res.message
+
+
 def test_elastica_average_codesign__the_production_elastica_quadrature(mech):
     """The min-average co-design under the elastica (256 quadrature nodes, each a block of the
     NLP): its value is the 16 x 16 quadrature of the production elastica at the design, its blocks

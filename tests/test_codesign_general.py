@@ -252,7 +252,7 @@ def test_other_spines_on_general_layouts_are_refused(mech):
     """The rod everywhere; the elastica (the planar graph form) where the planar distribution does
     not exist -- three cables; on six it runs (tests/test_codesign_planar.py)."""
     if mech.n_cables == 3:
-        with pytest.raises(InputError, match="planar distribution exists"):
+        with pytest.raises(InputError, match="planar distribution, which does not exist"):
             codesign.codesign(mech, "minmax", "max", model="elastica")
     else:
         codesign.check_options(mech, "elastica", None)

@@ -14,7 +14,7 @@ import yaml
 
 import neckopt
 from conftest import ROOT, neighbours, slot_jacobians_match_differences
-from neckopt import api, codesign, codesign_pose, limits, statics
+from neckopt import api, codesign, codesign_pose, statics
 from neckopt.config import InputError
 from neckopt.design import general_check_grid, general_kind, general_minmax_value
 
@@ -100,7 +100,6 @@ def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, 
     block = codesign_pose.planar_elastica_block(mech)[0]
     K, l0, h0, beta0, _ = codesign.spring_constants(sp, values, False)
     S, n = codesign_pose.SAMPLES + 1, at.n_cables
-    wahl = limits.wahl_factor(2 * sp.coil_radius / sp.wire_diameter)
     for k, (s_, p_) in enumerate(POSES):
         w = np.array(init(x0, [s_, p_, 1.0])).ravel()
         q7 = [s_, p_, at.t0, *mech.payload.nominal, at.base_radius, at.platform_radius]
@@ -118,7 +117,6 @@ def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, 
         tau = (1 - codesign_pose.STRESS_ALLOWANCE - side[:, 0]) * sp.max_shear_stress
         assert sp.max_shear_stress - tau.max() == pytest.approx(marg.shear_stress[k], rel=1e-4)
         assert ((side[:, 1] + codesign_pose.STRESS_ALLOWANCE) * h0).min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
-        assert wahl > 1
 
 
 def test_turned_four_cables_block__the_paper_block_turned(turned, tmp_path_factory):
@@ -211,14 +209,17 @@ def test_turned_four_cables__the_paper_elastica_codesign(turned):
 
 def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_factory, hexa):
     """The elastica is the planar graph form: a three-cable layout (no planar distribution) is
-    refused with the reason, as is min-norm with the elastica, and the rod everywhere; the CLI's
-    check (api.codesign_check) says the same before any computation."""
+    refused with the reason, as are min-norm with the elastica, the elastica's min-average on six
+    cables (codesign.AVERAGE_KKT) and the rod everywhere; the CLI's check (api.codesign_check)
+    says the same before any computation."""
     angles = yaml.safe_load((ROOT / "configs" / "tri120.yaml").read_text())["geometry"]["cable_angles_deg"]
     tri = _config(tmp_path_factory, "tri120_codesign", angles)
-    with pytest.raises(InputError, match="planar distribution exists"):
+    with pytest.raises(InputError, match="planar distribution, which does not exist there.*use model 'linear'$"):
         codesign.codesign(tri, "minmax", "max", model="elastica")
-    with pytest.raises(InputError, match="planar"):
+    with pytest.raises(InputError, match="planar distribution only"):
         api.codesign_check(hexa, "elastica", "min-norm")
+    with pytest.raises(InputError, match="not offered"):
+        codesign.codesign(hexa, "average", "max", model="elastica")
     api.codesign_check(hexa, "elastica", "planar")
     api.codesign_check(hexa, "elastica", None)
     with pytest.raises(InputError, match="spines"):
