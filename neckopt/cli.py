@@ -370,7 +370,7 @@ def _cmd_design(args) -> int:
 def _cmd_codesign(args, mech) -> int:
     """`design` on a config whose `design:` bounds spring variables: the co-design (issue 14)."""
     try:
-        api.codesign_check(mech, args.model, args.distribution, args.objective)
+        api.codesign_check(mech, args.model, args.distribution, args.objective, args.measure)
     except api.InputError as err:
         raise api.InputError(f"{args.config}: design.*_bounds of the spring (co-design): {err}") from None
     api.codesign_space(mech)

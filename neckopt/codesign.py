@@ -80,9 +80,11 @@ OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5): the
 #: linear on every layout, the elastica where the planar distribution exists.
 MODELS = ("linear", "elastica")
-#: Why the elastica's min-average is not offered on more than four cables.
-AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block at each of the 256 quadrature nodes) did "
-               "not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations in 10 min)")
+#: Why the elastica's min-average of T_max is not offered on more than four cables (that of T_sum,
+#: without the levels, converged: 293 iterations at hex60_codesign).
+AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block and a level at each of the 256 quadrature "
+               "nodes) did not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations "
+               "in 10 min)")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 #: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
@@ -575,13 +577,14 @@ class _Blocks:
             at += W.size
 
 
-def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None) -> None:
+def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None,
+                  measure: str | None = None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
     layout's default) on this layout: the linear spine everywhere under the layout's default
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
-    layout and on the others where planar exists (general.planar_exists), its min-average with
-    more than four cables excepted (AVERAGE_KKT)."""
+    layout and on the others where planar exists (general.planar_exists), its min-average of
+    T_max with more than four cables excepted (AVERAGE_KKT)."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
@@ -596,9 +599,9 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
         if distribution not in (None, "planar"):
             raise InputError(f"distribution {distribution!r}: the elastica's co-design runs under the planar "
                              "distribution only")
-        if objective == "average" and mech.n_cables > 4:
-            raise InputError(f"objective 'average' with model 'elastica' on {mech.name} ({mech.n_cables} cables): "
-                             f"{AVERAGE_KKT}; use objective 'minmax', or model 'linear'")
+        if objective == "average" and measure == "max" and mech.n_cables > 4:
+            raise InputError(f"objective 'average' of T_max with model 'elastica' on {mech.name} ({mech.n_cables} "
+                             f"cables): {AVERAGE_KKT}; use objective 'minmax', measure 'sum', or model 'linear'")
         return
     own = default_distribution(mech)
     if distribution not in (None, own):
@@ -630,7 +633,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     if measure not in MEASURES:
         raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
-    check_options(mech, model, None, objective)
+    check_options(mech, model, None, objective, measure)
     if mech.is_paper_layout or model != "linear":
         # The elastica's starts from the linear co-design's optimum, which took the better start.
         return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))

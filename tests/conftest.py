@@ -63,6 +63,17 @@ def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
 
 
+@pytest.fixture(scope="session")
+def paper_elastica_optimum():
+    """The prototype's min-max T_max co-design under the elastica (configs/gao2012_codesign.yaml),
+    computed once for the modules that judge it (tests/test_codesign.py, test_codesign_planar.py)."""
+    from neckopt import codesign
+    res = codesign.codesign(load_config(ROOT / "configs" / "gao2012_codesign.yaml"), "minmax", "max",
+                            model="elastica")
+    assert res.success, res.message
+    return res
+
+
 def run(capsys, *argv):
     """main(argv) as the command line runs it: (exit code, stdout, stderr)."""
     from neckopt.cli import main

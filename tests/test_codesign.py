@@ -170,12 +170,11 @@ def test_average_codesign__the_quadrature_of_the_production_solve__and_a_scan_fi
     assert abs(res.variables["wire_diameter"] - d[k]) <= (d[1] - d[0]) * 1.01
 
 
-def test_elastica_codesign__judged_by_the_production_elastica(mech, optimum):
+def test_elastica_codesign__judged_by_the_production_elastica(mech, optimum, paper_elastica_optimum):
     """The co-design with the elastica (a collocated block per pose in the NLP): the production
     elastica on the check grid finds its value and every limit met, and the linear co-design's
     optimum, judged by the elastica, is no better."""
-    res = codesign.codesign(mech, "minmax", "max", model="elastica")
-    assert res.success, res.message
+    res = paper_elastica_optimum
     assert res.model == "elastica" and res.to_dict()["model"] == "elastica"
     value, ok = _evaluate(mech, res.variables, model="elastica")
     assert ok and res.value * (1 - 1e-5) <= value <= res.value * (1 + 1e-9)

@@ -176,8 +176,9 @@ def _judged(mech, values):
 
 def test_six_cable_codesign__judged_by_the_production_elastica__no_feasible_neighbour_better(hexa, hex_optimum):
     """Six cables, spring and anchors free, min-max T_max under the planar elastica (by the
-    command line, hex_optimum): the optimum meets every limit (check grid and the whole workspace), its value is the production
-    elastica's min-max, and random feasible neighbours (within the bounds) are no better."""
+    command line, hex_optimum): the optimum meets every limit (check grid and the whole
+    workspace), its value is the production elastica's min-max, and random feasible neighbours
+    (within the bounds) are no better."""
     opt = hex_optimum
     assert opt["model"] == "elastica"
     value, ok = _judged(hexa, opt["variables"])
@@ -194,13 +195,29 @@ def test_six_cable_codesign__judged_by_the_production_elastica__no_feasible_neig
     assert tried >= 4
 
 
-def test_turned_four_cables__the_paper_elastica_codesign(turned):
+def test_six_cable_average_tsum__the_production_planar_elastica_quadrature(hexa):
+    """The min-average T_sum under the planar elastica on six cables (a KKT block at each of the
+    general quadrature's nodes): its value is the production planar elastica's quadrature at its
+    design (Newton at the nodes), and the design meets every limit by the production's check."""
+    from neckopt.design import general_average_value
+    res = codesign.codesign(hexa, "average", "sum", model="elastica")
+    assert res.success, res.message
+    at = codesign.mechanism_of(hexa, res.variables, True)
+    kind = general_kind(at, "elastica", None)[1]
+    assert kind == "planar_kkt"
+    value = float(general_average_value(at, "sum", "elastica", kind, [at.base_radius], [at.platform_radius])[0])
+    assert res.value == pytest.approx(value, rel=1e-9)
+    assert _judged(hexa, res.variables)[1]
+    assert res.limits["binding_limits"] == []
+
+
+def test_turned_four_cables__the_paper_elastica_codesign(turned, paper_elastica_optimum):
     """The paper's mechanism turned by TURN, co-designed on the general path (its planar
     elastica block, check grid and worst-pose search over one period) has the paper's elastica
     co-design's optimum (closed-form starts, the paper's reduced workspace and its own blocks)."""
-    paper = codesign.codesign(neckopt.load_config(CONFIG), "minmax", "max", model="elastica")
+    paper = paper_elastica_optimum
     res = codesign.codesign(turned, "minmax", "max", model="elastica")
-    assert paper.success and res.success, (paper.message, res.message)
+    assert res.success, res.message
     assert res.value == pytest.approx(paper.value, rel=1e-6)
     for name in ("base_radius", "platform_radius", "wire_diameter", "free_length"):
         assert res.variables[name] == pytest.approx(paper.variables[name], rel=1e-4), name
@@ -209,8 +226,8 @@ def test_turned_four_cables__the_paper_elastica_codesign(turned):
 
 def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_factory, hexa):
     """The elastica is the planar graph form: a three-cable layout (no planar distribution) is
-    refused with the reason, as are min-norm with the elastica, the elastica's min-average on six
-    cables (codesign.AVERAGE_KKT) and the rod everywhere; the CLI's check (api.codesign_check)
+    refused with the reason, as are min-norm with the elastica, the elastica's min-average of
+    T_max on six cables (codesign.AVERAGE_KKT) and the rod everywhere; the CLI's check (api.codesign_check)
     says the same before any computation."""
     angles = yaml.safe_load((ROOT / "configs" / "tri120.yaml").read_text())["geometry"]["cable_angles_deg"]
     tri = _config(tmp_path_factory, "tri120_codesign", angles)
@@ -220,6 +237,7 @@ def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_f
         api.codesign_check(hexa, "elastica", "min-norm")
     with pytest.raises(InputError, match="not offered"):
         codesign.codesign(hexa, "average", "max", model="elastica")
+    api.codesign_check(hexa, "elastica", None, "average", "sum")
     api.codesign_check(hexa, "elastica", "planar")
     api.codesign_check(hexa, "elastica", None)
     with pytest.raises(InputError, match="spines"):
