@@ -588,6 +588,9 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
+    if model == "rod":
+        raise InputError("model 'rod': the co-design's pose blocks with the spring symbolic are not built for the rod "
+                         f"(README: Known limitations); the co-design runs on the spines {', '.join(MODELS)}")
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
     if model == "elastica":

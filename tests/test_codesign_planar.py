@@ -240,5 +240,5 @@ def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_f
     api.codesign_check(hexa, "elastica", None, "average", "sum")
     api.codesign_check(hexa, "elastica", "planar")
     api.codesign_check(hexa, "elastica", None)
-    with pytest.raises(InputError, match="spines"):
+    with pytest.raises(InputError, match="not built for the rod"):
         codesign.codesign(hexa, "minmax", "max", model="rod")
