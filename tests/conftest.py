@@ -63,6 +63,25 @@ def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
 
 
+def layout_angles(layout: str) -> list:
+    """The cable angles (deg) of configs/<layout>.yaml."""
+    import yaml
+    return yaml.safe_load((ROOT / "configs" / f"{layout}.yaml").read_text())["geometry"]["cable_angles_deg"]
+
+
+def codesign_config(tmp_path_factory, name: str, geometry: dict, **limits_):
+    """configs/gao2012_codesign.yaml (spring, limits, bounds) with `geometry`'s keys and the limits
+    `limits_` changed, named `name`, loaded from a file of its own."""
+    import yaml
+    cfg = yaml.safe_load((ROOT / "configs" / "gao2012_codesign.yaml").read_text())
+    cfg["geometry"].update(geometry)
+    cfg["name"] = name
+    cfg["limits"].update(limits_)
+    path = tmp_path_factory.mktemp(name) / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return load_config(path)
+
+
 @pytest.fixture(scope="session")
 def paper_elastica_optimum():
     """The prototype's min-max T_max co-design under the elastica (configs/gao2012_codesign.yaml),

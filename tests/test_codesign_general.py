@@ -7,15 +7,13 @@ import math
 
 import numpy as np
 import pytest
-import yaml
 
 import neckopt
-from conftest import ROOT, neighbours, slot_jacobians_match_differences
+from conftest import ROOT, codesign_config, layout_angles, neighbours, slot_jacobians_match_differences
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
 from neckopt.design import design, general_check_grid, general_kind, general_minmax_value, limits_at
 
-CONFIG = ROOT / "configs" / "gao2012_codesign.yaml"
 
 LAYOUTS = ("tri120", "hex60")
 
@@ -23,14 +21,8 @@ LAYOUTS = ("tri120", "hex60")
 def _codesign_config(tmp_path_factory, layout: str, geometry=None, **limits_):
     """configs/gao2012_codesign.yaml (spring, limits, bounds) on the layout of configs/<layout>.yaml
     (or on `geometry`'s keys)."""
-    cfg = yaml.safe_load(CONFIG.read_text())
-    cfg["geometry"].update(geometry or {"cable_angles_deg": yaml.safe_load(
-        (ROOT / "configs" / f"{layout}.yaml").read_text())["geometry"]["cable_angles_deg"]})
-    cfg["name"] = f"{layout}_codesign"
-    cfg["limits"].update(limits_)
-    path = tmp_path_factory.mktemp(layout) / f"{layout}_codesign.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return neckopt.load_config(path)
+    return codesign_config(tmp_path_factory, f"{layout}_codesign",
+                           geometry or {"cable_angles_deg": layout_angles(layout)}, **limits_)
 
 
 @pytest.fixture(scope="module", params=LAYOUTS)

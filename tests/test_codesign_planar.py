@@ -10,10 +10,9 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-import yaml
 
 import neckopt
-from conftest import ROOT, neighbours, slot_jacobians_match_differences
+from conftest import ROOT, codesign_config, layout_angles, neighbours, slot_jacobians_match_differences
 from neckopt import api, codesign, codesign_pose, statics
 from neckopt.config import InputError
 from neckopt.design import general_check_grid, general_kind, general_minmax_value
@@ -33,30 +32,19 @@ def _casadi_vm():
         yield
 
 
-def _config(tmp_path_factory, name: str, angles, **limits_):
-    """configs/gao2012_codesign.yaml (spring, limits, bounds) with the cable angles `angles` (deg)."""
-    cfg = yaml.safe_load(CONFIG.read_text())
-    cfg["geometry"]["cable_angles_deg"] = list(angles)
-    cfg["name"] = name
-    cfg["limits"].update(limits_)
-    path = tmp_path_factory.mktemp(name) / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return neckopt.load_config(path)
-
-
 @pytest.fixture(scope="module")
 def hexa(tmp_path_factory):
     """The shipped configs/hex60_codesign.yaml: gao2012_codesign.yaml on hex60's layout."""
-    angles = yaml.safe_load((ROOT / "configs" / "hex60.yaml").read_text())["geometry"]["cable_angles_deg"]
     shipped = neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml")
-    made = _config(tmp_path_factory, "hex60_codesign", angles)
+    made = codesign_config(tmp_path_factory, "hex60_codesign", {"cable_angles_deg": layout_angles("hex60")})
     assert shipped.replace(source="") == made.replace(source="")
     return shipped
 
 
 @pytest.fixture(scope="module")
 def turned(tmp_path_factory):
-    mech = _config(tmp_path_factory, "turned4_codesign", [90 + TURN, 180 + TURN, 270 + TURN, TURN])
+    mech = codesign_config(tmp_path_factory, "turned4_codesign",
+                           {"cable_angles_deg": [90 + TURN, 180 + TURN, 270 + TURN, TURN]})
     assert not mech.is_paper_layout
     return mech
 
@@ -229,8 +217,7 @@ def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_f
     refused with the reason, as are min-norm with the elastica, the elastica's min-average of
     T_max on six cables (codesign.AVERAGE_KKT) and the rod everywhere; the CLI's check (api.codesign_check)
     says the same before any computation."""
-    angles = yaml.safe_load((ROOT / "configs" / "tri120.yaml").read_text())["geometry"]["cable_angles_deg"]
-    tri = _config(tmp_path_factory, "tri120_codesign", angles)
+    tri = codesign_config(tmp_path_factory, "tri120_codesign", {"cable_angles_deg": layout_angles("tri120")})
     with pytest.raises(InputError, match="planar distribution, which does not exist there.*use model 'linear'$"):
         codesign.codesign(tri, "minmax", "max", model="elastica")
     with pytest.raises(InputError, match="planar distribution only"):
