@@ -76,15 +76,26 @@ CABLE_SLOTS = 6
 #: The NLPs run in CasADi's VM: compiling them (gcc on a large generated Hessian) took over 10
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
+#: The rod's NLP is compiled (through the disk cache): its MX graph generates compact C (a loop
+#: over the RK4 steps' derivative Functions), ~100 s to build once, and its Hessian then costs
+#: 0.07 s against the VM's 0.8 s (tri120, 30 slots), a round's hundreds of IPOPT iterations.
+ROD_JIT = True
 OBJECTIVES = ("minmax", "average")
-#: The spines the co-design's NLP carries (the rod's blocks are too large for it: SPEC 5): the
-#: linear on every layout, the elastica where the planar distribution exists.
-MODELS = ("linear", "elastica")
+#: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
+#: planar distribution exists, the rod off the paper's layout (under min-norm).
+MODELS = ("linear", "elastica", "rod")
 #: Why the elastica's min-average of T_max is not offered on more than four cables (that of T_sum,
 #: without the levels, converged: 293 iterations at hex60_codesign).
 AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block and a level at each of the 256 quadrature "
                "nodes) did not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations "
                "in 10 min)")
+#: Why the rod's co-design is not offered on redundant layouts.
+ROD_KKT = ("not offered: its blocks would be the min-norm's KKT system through the rod's integration (third "
+           "derivatives of the RK4 steps in the NLP's Hessian), not built or measured")
+#: Why the rod's min-max co-design is not offered (its min-average converged in one round).
+ROD_MINMAX = ("not offered: its NLP did not converge where it was tried (configs/tri120_codesign.yaml, T_max and "
+              "T_sum: IPOPT's 500 iterations, warm and cold, with restoration phases, in the exchange's 2nd-4th "
+              "round, once several poses were held)")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 #: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
@@ -193,9 +204,9 @@ def _design_expressions(mech: Mechanism, sp_: Space, x):
 
 @functools.lru_cache(maxsize=8)
 def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, model: str = "linear"):
-    """SX Functions of one pose, mapped over the NLP's poses, each with the pose's block w (the
-    elastica's or the general layout's unknowns, codesign_pose.state; empty for the paper's linear
-    closed form) as last input and its equations
+    """SX Functions (MX for the rod) of one pose, mapped over the NLP's poses, each with the
+    pose's block w (the elastica's, the general layout's or the rod's unknowns,
+    codesign_pose.state; empty for the paper's linear closed form) as last input and its equations
     (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
     rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s,
     theta_p, on), z, w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the
@@ -205,36 +216,38 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     `init` (x, q) -> w: a block's start (the linear solution and profile; Newton for the general
     block)."""
     nv = len(sp_.free)
-    x = ca.SX.sym("x", nv)
-    q = ca.SX.sym("q", 3)
-    w = ca.SX.sym("w", block_size(mech, model))
+    # The rod's blocks are MX (its integration one mapaccum call, codesign_pose): so are its slots.
+    Sym = ca.MX if model == "rod" else ca.SX
+    x = Sym.sym("x", nv)
+    q = Sym.sym("q", 3)
+    w = Sym.sym("w", block_size(mech, model))
     v, consts = _design_expressions(mech, sp_, x)
     K, l0, h0, beta0, _ = consts
     lim = mech.limits
     F2 = K * (l0 - v["t0"])
     F2_ref = mech.spring.rate * (mech.spring.free_length - mech.t0)
-    u = ca.SX.sym("u")
+    u = Sym.sym("u")
     st = state(mech, model, v, consts, q[0], q[1], w)
     T, eqs, disc = st.T, st.eqs, st.disc
     # The elastica's block holds the production's physical branch, s0 >= -BRANCH_TOL t0
     # (statics.on_branch; the closed form's root is on it by construction): as rows <= 0.
-    branch = (-(st.s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else ca.SX(0, 1)
+    branch = (-(st.s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else Sym(0, 1)
     measure_T = ca.sum2(T) if measure == "sum" else None
     if measure == "sum":
         node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, branch, eqs])
     else:
         node = ca.Function("node", [x, q, u, w], [q[2] * u, ca.vertcat((T.T - u) / 10.0, branch), eqs])
-    z = ca.SX.sym("z")
+    z = Sym.sym("z")
     upper = [((measure_T - z) if measure == "sum" else (T.T - z)) / 10.0] if objective == "minmax" else []
     if lim.tension_max is not None:
         upper.append((T.T - lim.tension_max) / 10.0)
     on = q[2]
-    up = on * ca.vertcat(*upper) if upper else ca.SX(0, 1)
+    up = on * ca.vertcat(*upper) if upper else Sym(0, 1)
     lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2, -branch)
     slot = ca.Function("slot", [x, q, z, w], [up, on * lower, eqs])
     spine = ca.Function("spine", [x, q, w], [on * ca.vertcat(st.spine(), -branch), eqs])
     n_pairs = len(pairs(mech.n_cables))
-    qc = ca.SX.sym("qc", 5 + n_pairs)
+    qc = Sym.sym("qc", 5 + n_pairs)
     st_c = state(mech, model, v, consts, qc[0], qc[1], w)
     pair_rows = ca.Function("pairs", [x, qc, w], [qc[2] * cable_pair(mech, st_c, qc[3:3 + n_pairs], qc[3 + n_pairs:]),
                                                  st_c.eqs])
@@ -320,8 +333,11 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
             + ("" if model == "linear" else f"_{model}"))
-    opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL)}
-    solver = nlp_solver(name, nlp, "ipopt", opts, jit=JIT)
+    opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL),
+            # The rod's Hessian stays a graph of its step's calls: expanded, each slot would inline
+            # the RK4 integration's second derivatives (codesign_pose).
+            **({"expand": False} if model == "rod" else {})}
+    solver = nlp_solver(name, nlp, "ipopt", opts, jit=ROD_JIT if model == "rod" else JIT)
     warm = nlp_variant(solver, name + "_warm", {**opts, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels, tuple(switched))
 
@@ -584,13 +600,11 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
     layout and on the others where planar exists (general.planar_exists), its min-average of
-    T_max with more than four cables excepted (AVERAGE_KKT)."""
+    T_max with more than four cables excepted (AVERAGE_KKT); the rod's min-average on three
+    cables off the paper's layout (ROD_MINMAX, ROD_KKT)."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
-    if model == "rod":
-        raise InputError("model 'rod': the co-design's pose blocks with the spring symbolic are not built for the rod "
-                         f"(README: Known limitations); the co-design runs on the spines {', '.join(MODELS)}")
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
     if model == "elastica":
@@ -606,6 +620,16 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
             raise InputError(f"objective 'average' of T_max with model 'elastica' on {mech.name} ({mech.n_cables} "
                              f"cables): {AVERAGE_KKT}; use objective 'minmax', measure 'sum', or model 'linear'")
         return
+    if model == "rod" and mech.is_paper_layout:
+        raise InputError("model 'rod' on the paper's layout: the co-design's rod block under the planar distribution "
+                         "(distribution._planar_rod with the spring symbolic) is not built (README: Known "
+                         "limitations); use model 'linear' or 'elastica', or the rod on another layout")
+    if model == "rod" and objective == "minmax":
+        raise InputError(f"objective 'minmax' with model 'rod': {ROD_MINMAX}; use objective 'average', or model "
+                         "'linear'")
+    if model == "rod" and mech.n_cables > 3:
+        raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
+                         "on three cables (square blocks); use model 'linear'")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
@@ -625,7 +649,9 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         or "elastica" (each pose of the NLP carries the collocated (18) as a block of unknowns and
         equations, the spring symbolic, under the planar distribution: the paper's layout and the
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
-        iterations and seconds the result includes, not its rounds).
+        iterations and seconds the result includes, not its rounds), or "rod" (each pose a block
+        of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
+        three cables off the paper's layout, the min-average; started likewise).
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
     (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's

@@ -12,6 +12,11 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
   which is the production min-norm wherever that solution is within the limits (distribution.py);
   a design where the limits would have to bind somewhere is outside the NLP's set (a bilevel
   problem it does not solve).
+* Three cables off the paper's layout, rod: a block w = zeta = (p_x, p_y, psi, F_x, F_y, F2,
+  M_x, M_y, M_z, T) held to general.py's rod equations (the balance and the six tip conditions of
+  rod.py's RK4 integration, rod.integrate_spring: the spring as inputs), square; started by
+  Newton from the linear block's solution; its limits at limits.py's points of the rod
+  (the step ends and cubic Hermite points between them), its own local compression in the gap.
 * Any other layout where the planar distribution exists, elastica: a block w = zeta = (s0, F1,
   M, the profile at the nodes, T) held to the planar system's equations (the in-plane balance,
   the collocated (18), the two odd rows; distribution.planar_elastica_equations) -- square for
@@ -36,7 +41,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from . import distribution, general, geometry, limits, model as model_mod, spring as spring_model
+from . import distribution, general, geometry, limits, model as model_mod, rod, spring as spring_model
 from .config import Mechanism
 
 #: Points of the centreline per pose at which the NLP imposes the spine's limits.
@@ -141,61 +146,105 @@ def _elastica_args(mech: Mechanism) -> tuple:
     return (mech.gravity, mech.elastica_nodes, float(spring_model.compression_load(mech.spring, mech.t0)), mech.t0)
 
 
-def general_block(mech: Mechanism) -> tuple[ca.Function, ca.Function, np.ndarray]:
-    """The general linear spine's pose block of a layout (module docstring), built once per
-    mechanism physics: `block` (w, q[7], spring[4] = K, l0, beta0, C0) -> (equations, T[1xN],
-    p_x, p_y, psi, F_tip, M_tip), `start` (q, spring) -> w (Newton from the straight spine,
-    continued in theta_p), and the bounds of w (general.py's scaled units: distribution.BOX)."""
-    return _general_block(general.physics(mech))
+def general_block(mech: Mechanism, spine: str = "linear") -> tuple[ca.Function, ca.Function, np.ndarray]:
+    """A general layout's pose block (module docstring), built once per mechanism physics:
+    `block` (w, q[7], spring[4] = K, l0, beta0, C0) -> (equations, T[1xN], p_x, p_y, psi,
+    F_tip, M_tip; the rod's states at its step ends, 12 x rod_nodes), `start` (q, spring) -> w
+    and the bounds of w (general.py's scaled units: distribution.BOX). The linear spine's start:
+    Newton from the straight spine, continued in theta_p; the rod's: Newton from the linear
+    block's solution (its offset, twist and tensions, and its loads)."""
+    return _general_block(general.physics(mech), spine)
 
 
 @functools.lru_cache(maxsize=8)
-def _general_block(mech: Mechanism):
+def _general_block(mech: Mechanism, spine: str):
     layout = general.layout_of(mech)
     N = layout.n
-    scale, F0, L0 = general._scales(mech, N, "linear")
+    scale, F0, L0 = general._scales(mech, N, spine)
     nz = len(scale)
     kkt = N > 3
-    w = ca.SX.sym("w", nz + (6 if kkt else 0))
-    q, spr = ca.SX.sym("q", len(general.Q_NAMES)), ca.SX.sym("spring", 4)
-    zeta = w[:nz]
+    # The rod's integration is a mapaccum of one step Function: MX keeps it one call (general.py).
+    Sym = ca.SX if spine == "linear" else ca.MX
+    n_eq = 6 if spine == "linear" else 12
+    zeta, lam = Sym.sym("zeta", nz), Sym.sym("lam", n_eq if kkt else 0)
+    q, spr = Sym.sym("q", len(general.Q_NAMES)), Sym.sym("spring", 4)
     theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
     K, l0, beta0, C0 = ca.vertsplit(spr)
     z = zeta * ca.DM(scale)
     px, py, psi = z[0], z[1], z[2]
+    p = ca.vertcat(px, py, t0)
     T = z[nz - N:].T
-    F_tip, M_tip = general.linear_spine_loads(K * (l0 - t0), beta0 * t0 / l0, C0 * t0 / l0,
-                                              theta_s, theta_p, t0, px, py, psi)
     R = general.platform_rotation(theta_s, theta_p, psi)
-    r6, _ = general.balance(layout, R, ca.vertcat(px, py, t0), T, m, h, mech.gravity, a, b, F_tip, M_tip)
+    if spine == "linear":
+        F_tip, M_tip = general.linear_spine_loads(K * (l0 - t0), beta0 * t0 / l0, C0 * t0 / l0,
+                                                  theta_s, theta_p, t0, px, py, psi)
+    else:
+        F_tip, M_tip = ca.vertcat(z[3], z[4], -z[5]), z[6:9]
+        r_end, Q_end, states = rod.integrate_spring(mech.rod_nodes, F_tip, M_tip, p, spr)
+    r6, _ = general.balance(layout, R, p, T, m, h, mech.gravity, a, b, F_tip, M_tip)
     g = ca.vertcat(r6[:3] / F0, r6[3:] / (F0 * L0))
-    eqs = distribution.kkt_equations(g, zeta, w[nz:], slice(nz - N, nz)) if kkt else g
-    block = ca.Function(f"codesign_general_{N}", [w, q, spr], [eqs, T, px, py, psi, F_tip, M_tip])
+    if spine == "rod":       # general.py's tip conditions and their scales
+        g = ca.vertcat(g, (r_end - p) / (0.01 * L0), rod.vee(R.T @ Q_end) / 0.01)
+    eqs = distribution.kkt_equations(g, zeta, lam, slice(nz - N, nz)) if kkt else g
+    name = f"codesign_general_{N}" + ("" if spine == "linear" else f"_{spine}")
+    outs = [eqs, T, px, py, psi, F_tip, M_tip] + ([states] if spine == "rod" else [])
+    # w = (zeta, lambda) as one input (MX Functions take whole symbols only).
+    inner = ca.Function(f"{name}_parts", [zeta, lam, q, spr], outs)
+    w = Sym.sym("w", nz + lam.numel())
+    block = ca.Function(name, [w, q, spr], inner.call([w[:nz], w[nz:], q, spr]))
+    balance_rows = ca.Function(f"{name}_balance", [zeta, q, spr], [g])
 
-    # The start: the straight spine (general.py's), Newton continued in theta_p.
-    T0 = general.straight_tensions(layout, K * (l0 - t0), m, mech.gravity, t0, a, b)
-    start = _continued_start(f"codesign_general_{N}", eqs, g, w, nz, N, q, spr,
-                             ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale))
+    if spine == "linear":    # the straight spine (general.py's), Newton continued in theta_p
+        T0 = general.straight_tensions(layout, K * (l0 - t0), m, mech.gravity, t0, a, b)
+        straight = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
+        start = _continued_start(name, block, balance_rows, nz, N, straight)
+    else:
+        start = _rod_start(mech, name, block, balance_rows, nz, N)
     box = np.full(w.numel(), np.inf)
     box[:nz] = distribution.BOX["other"]
     box[:3] = distribution.BOX["offset"], distribution.BOX["offset"], distribution.BOX["twist"]
     return block, start, box
 
 
-def _continued_start(name: str, eqs, g, w, nz: int, N: int, q, spr, straight) -> ca.Function:
-    """(q, spring) -> w: a block's start, Newton on its equations eqs(w, q, spring) continued in
-    theta_p in START_STEPS steps from the straight spine's zeta `straight` (an expression of q and
-    the spring), with least-squares multipliers of the balance rows g for a KKT block (w longer
-    than zeta: J J^T lambda = -J grad f, f = sum T^2 / 2 of the last N entries of zeta)."""
-    zeta = w[:nz]
-    straight_fn = ca.Function("straight", [q, spr], [straight])
-    multipliers = ca.Function("multipliers", [zeta, q, spr],
-                              [distribution.least_squares_multipliers(g, zeta, slice(nz - N, nz))])
-    qs, sp = ca.MX.sym("q", q.numel()), ca.MX.sym("spring", spr.numel())
-    rf = ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [eqs]),
-                       {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
-    zs = straight_fn(qs, sp)
-    wk = ca.vertcat(zs, multipliers(zs, qs, sp)) if w.numel() > nz else zs
+def _with_multipliers(balance_rows: ca.Function, zeta0, q, spr, nw: int, nz: int, N: int):
+    """zeta0 and, for a KKT block (nw > nz), the least-squares multipliers of the balance rows
+    at zeta0 (J J^T lambda = -J grad f, f = sum T^2 / 2 of zeta's last N entries)."""
+    if nw == nz:
+        return zeta0
+    zs, qs, ss = (balance_rows.mx_in(k) for k in range(3))
+    lam = distribution.least_squares_multipliers(balance_rows(zs, qs, ss), zs, slice(nz - N, nz))
+    return ca.vertcat(zeta0, ca.Function("multipliers", [zs, qs, ss], [lam])(zeta0, q, spr))
+
+
+def _newton(name: str, block: ca.Function) -> ca.Function:
+    """Newton on a block's equations: (w guess, [q; spring]) -> w."""
+    w, q, spr = (block.mx_in(k) for k in range(3))
+    return ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [block(w, q, spr)[0]]),
+                         {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
+
+
+def _rod_start(mech, name, block, balance_rows, nz, N) -> ca.Function:
+    """(q, spring) -> w of the rod's block: Newton from the linear block's solution at the pose
+    (distribution._rod_start's map: the same offset, twist and tensions, and its loads), with
+    least-squares multipliers for a KKT block."""
+    lin_block, lin_start, _ = _general_block(mech, "linear")
+    scale = ca.DM(general._scales(mech, N, "rod")[0])
+    q, spr = ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
+    _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q, spr])[0], q, spr])
+    zeta0 = ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin, T.T) / scale
+    w0 = _with_multipliers(balance_rows, zeta0, q, spr, block.size1_in(0), nz, N)
+    return ca.Function(f"{name}_start", [q, spr], [_newton(name, block)(w0, ca.vertcat(q, spr))])
+
+
+def _continued_start(name: str, block: ca.Function, balance_rows: ca.Function, nz: int, N: int,
+                     straight: ca.Function) -> ca.Function:
+    """(q, spring) -> w: a block's start, Newton on its equations continued in theta_p in
+    START_STEPS steps from the straight spine's zeta straight(q, spring), with least-squares
+    multipliers of the balance rows (zeta, q, spring) for a KKT block (w longer than zeta)."""
+    qs, sp = ca.MX.sym("q", block.size1_in(1)), ca.MX.sym("spring", block.size1_in(2))
+    rf = _newton(name, block)
+    zs = straight(qs, sp)
+    wk = _with_multipliers(balance_rows, zs, qs, sp, block.size1_in(0), nz, N)
     for k in range(1, START_STEPS + 1):
         wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
     return ca.Function(f"{name}_start", [qs, sp], [wk])
@@ -230,8 +279,9 @@ def _planar_elastica_block(mech: Mechanism):
     block = ca.Function(f"codesign_planar_elastica_{N}", [w, q, spr],
                         [eqs, T.T, s0, F1, M, *_sampled(nodes, n, t0)])
     T0 = general.straight_tensions(general.layout_of(mech), F2, m, mech.gravity, t0, a, b)
-    start = _continued_start(f"codesign_planar_elastica_{N}", eqs, g, w, nz, N, q, spr,
-                             ca.vertcat(ca.DM.zeros(n + 4), T0.T) / ca.DM(scale))
+    straight = ca.Function("straight", [q, spr], [ca.vertcat(ca.DM.zeros(n + 4), T0.T) / ca.DM(scale)])
+    start = _continued_start(f"codesign_planar_elastica_{N}", block,
+                             ca.Function("balance", [w0, q, spr], [g]), nz, N, straight)
     box = np.full(w.numel(), np.inf)
     box[:nz] = distribution.BOX["other"]
     box[0] = distribution.BOX["offset"]
@@ -240,8 +290,8 @@ def _planar_elastica_block(mech: Mechanism):
 
 def _layout_block(mech: Mechanism, model: str):
     """(block, start, box) of a layout other than the paper's: the planar elastica's or the
-    general linear spine's."""
-    return planar_elastica_block(mech) if model == "elastica" else general_block(mech)
+    general linear spine's or rod's."""
+    return planar_elastica_block(mech) if model == "elastica" else general_block(mech, model)
 
 
 def block_size(mech: Mechanism, model: str) -> int:
@@ -262,7 +312,7 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     if not mech.is_paper_layout:
         if model == "elastica":
             return _planar_elastica_state(mech, q, consts, d, r, w)
-        return _general_state(mech, q, consts, d, r, w)
+        return (_rod_state if model == "rod" else _general_state)(mech, q, consts, d, r, w)
     spr = ca.vertcat(K, l0, beta0)
     if model == "elastica":
         eqs, T, s0, F1, M, s, ds = _elastica_block(*_elastica_args(mech))[0].call([w, q, spr])
@@ -292,19 +342,52 @@ def _general_state(mech, q, consts, d, r, w) -> PoseState:
         y, dy = spring_model.linear_shape(t, -M_tip[0], F_tip[1], py, F2, beta, t0)
         pts = ca.vertcat(x, y, t)
         tan = ca.vertcat(dx, dy, ca.DM.ones(1, SAMPLES + 1))
-        arm = ca.repmat(p, 1, SAMPLES + 1) - pts
-        F = ca.repmat(F_tip, 1, SAMPLES + 1)
-        moment = ca.repmat(M_tip, 1, SAMPLES + 1) + ca.vertcat(arm[1, :] * F[2, :] - arm[2, :] * F[1, :],
-                                                               arm[2, :] * F[0, :] - arm[0, :] * F[2, :],
-                                                               arm[0, :] * F[1, :] - arm[1, :] * F[0, :])
-        tt = ca.sum1(tan * tan)
-        bend2 = ca.sum1(moment * moment) - ca.sum1(moment * tan) ** 2 / tt       # |m_b|^2
-        axial = -ca.sum1(F * tan) / ca.sqrt(tt)
-        rows = [_clearance_rows(mech, d, r, pts, base, top)]
-        M_ref = float(spring_model.compression_load(mech.spring, mech.t0)) * mech.t0
-        rows += _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref)
-        return ca.vertcat(*rows)
+        return _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, t0 / l0, base, top)
     return PoseState(q, T, eqs, ca.SX(0, 1), None, base, top, spine)
+
+
+def _rod_state(mech, q, consts, d, r, w) -> PoseState:
+    """The rod's pose: its block, and its limits at the points limits.py samples (the RK4 step
+    ends and cubic Hermite points between them, limits.hermite_matrices), the local compression
+    lambda = 1 + F_tip . Q e_z / (K l0) in the coil gap."""
+    K, l0, h0, beta0, C0 = consts
+    t0 = q[2]
+    eqs, T, px, py, psi, F_tip, M_tip, states = general_block(mech, "rod")[0].call(
+        [w, q, ca.vertcat(K, l0, beta0, C0)])
+    p = ca.vertcat(px, py, t0)
+    base, top = _layout_ends(mech, q, psi, p)
+
+    def spine():
+        n = mech.rod_nodes
+        Y = ca.horzcat(ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3))), states)      # 12 x n+1
+        axis = Y[9:12, :]                                                              # Q e_z
+        lam = 1 + (F_tip.T @ axis) / (K * l0)
+        dr = axis * ca.repmat(lam, 3, 1)
+        H0, H1, D0, D1, L = (ca.DM(H) for H in limits.hermite_matrices(n, limits.rod_substeps(n)))
+        step = l0 / n
+        pts = Y[:3, :] @ H0 + step * (dr @ H1)
+        tan = Y[:3, :] @ D0 / step + dr @ D1
+        return _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, lam @ L, base, top)
+    return PoseState(q, T, eqs, ca.MX(0, 1), None, base, top, spine)
+
+
+def _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, lam, base, top):
+    """The limits' rows >= 0 along a 3D centreline (points and tangents 3 x S, the local
+    compression lambda): the clearance at the points, the stress and coil gap from the internal
+    moment m = M_tip + (p - r) x F_tip across the tangent (as its square) and the axial load."""
+    S = pts.size2()
+    arm = ca.repmat(p, 1, S) - pts
+    F = ca.repmat(F_tip, 1, S)
+    moment = ca.repmat(M_tip, 1, S) + ca.vertcat(arm[1, :] * F[2, :] - arm[2, :] * F[1, :],
+                                                 arm[2, :] * F[0, :] - arm[0, :] * F[2, :],
+                                                 arm[0, :] * F[1, :] - arm[1, :] * F[0, :])
+    tt = ca.sum1(tan * tan)
+    bend2 = ca.sum1(moment * moment) - ca.sum1(moment * tan) ** 2 / tt       # |m_b|^2
+    axial = -ca.sum1(F * tan) / ca.sqrt(tt)
+    rows = [_clearance_rows(mech, d, r, pts, base, top)]
+    M_ref = float(spring_model.compression_load(mech.spring, mech.t0)) * mech.t0
+    rows += _bending_rows(mech, consts, d, r, lam, axial, bend2, M_ref)
+    return ca.vertcat(*rows)
 
 
 def _layout_ends(mech, q, psi, p):
@@ -340,10 +423,11 @@ def _clearance_rows(mech, d, r, pts, base, top):
     return ca.vertcat(*rows)
 
 
-def _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref):
+def _bending_rows(mech, consts, d, r, lam, axial, bend2, M_ref):
     """The stress and coil-gap limits as bounds on the bending moment |m_b| (3D spine): each
-    limit allows |m_b| <= B (B from the axial load for the stress, from the compression for the
-    gap), held as B >= 0 and B^2 - |m_b|^2 >= 0 (smooth where |m_b| crosses zero), over M_ref."""
+    limit allows |m_b| <= B (B from the axial load for the stress, from the local compression
+    lambda for the gap), held as B >= 0 and B^2 - |m_b|^2 >= 0 (smooth where |m_b| crosses
+    zero), over M_ref."""
     sp = mech.spring
     K, l0, h0, beta0, _ = consts
     D = 2 * r
@@ -355,7 +439,7 @@ def _bending_rows(mech, consts, d, r, t0, axial, bend2, M_ref):
         allowed = ((1 - STRESS_ALLOWANCE) * sp.max_shear_stress * math.pi * d ** 3 / limits.wahl_factor(D / d)
                    - 8 * axial * D) / 16
         rows += [(allowed / M_ref).T, ((allowed ** 2 - bend2) / M_ref ** 2).T]
-    allowed = beta0 * (t0 / l0 - d / h0 - STRESS_ALLOWANCE) / r
+    allowed = beta0 * (lam - d / h0 - STRESS_ALLOWANCE) / r
     rows += [(allowed / M_ref).T, ((allowed ** 2 - bend2) / M_ref ** 2).T]
     return rows
 

@@ -246,6 +246,34 @@ def _rod_states(spring, n: int) -> ca.Function:
     return ca.Function("rod_states", [w], [ys])
 
 
+def rod_substeps(n: int) -> int:
+    """Hermite points per RK4 step of an n-step rod: at least SAMPLES steps along the spine."""
+    return max(1, -(-SAMPLES // n))
+
+
+@functools.lru_cache(maxsize=8)
+def hermite_matrices(n: int, q: int) -> tuple[np.ndarray, ...]:
+    """(H0, H1, D0, D1, L), each (n + 1) x (n q + 1): the cubic Hermite interpolant of a curve
+    known with its slope at n + 1 nodes a step h apart, at q points per step (and the last
+    node): points r H0 + h r' H1, slopes r H0' / h + r' D1 (D0 = H0'), a linear interpolant L
+    (rows: the nodes; the curve's components in columns of r, r')."""
+    u = np.linspace(0.0, 1.0, q + 1)[:-1]
+    weights = [(2 * u ** 3 - 3 * u ** 2 + 1, -2 * u ** 3 + 3 * u ** 2),        # r at either node
+               (u ** 3 - 2 * u ** 2 + u, u ** 3 - u ** 2),                       # h r' at either node
+               (6 * u ** 2 - 6 * u, -6 * u ** 2 + 6 * u),                         # slopes (over h)
+               (3 * u ** 2 - 4 * u + 1, 3 * u ** 2 - 2 * u),
+               (1 - u, u)]
+    out = []
+    for k, (left, right) in enumerate(weights):
+        H = np.zeros((n + 1, n * q + 1))
+        for j in range(n):
+            H[j, j * q:(j + 1) * q] += left
+            H[j + 1, j * q:(j + 1) * q] += right
+        H[n, n * q] = 1.0 if k in (0, 3, 4) else 0.0           # the last node: r, r', lambda
+        out.append(H)
+    return tuple(out)
+
+
 def _rod(mech, sols, F, M, p):
     n = mech.rod_nodes
     sp = mech.spring
@@ -258,22 +286,13 @@ def _rod(mech, sols, F, M, p):
     axis = np.moveaxis(ys[9:12], 0, -1)              # Q e_z: the third column of vec(Q)
     lam = 1 + np.einsum("ki,kji->kj", F, axis) / (sp.rate * sp.free_length)
     dr = lam[..., None] * axis                       # dr/dsigma
-    # Cubic Hermite between the nodes (sigma step l0/n): at least SAMPLES steps in all.
-    q = max(1, -(-SAMPLES // n))
+    # Cubic Hermite between the nodes (sigma step l0/n).
     h = sp.free_length / n
-    u = np.linspace(0.0, 1.0, q + 1)[:-1]
-    h00, h10 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u
-    h01, h11 = -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
-    A, B, dA, dB = r[:, :-1, None], r[:, 1:, None], dr[:, :-1, None], dr[:, 1:, None]
-    w_ = lambda c: c[None, None, :, None]
-    pts = w_(h00) * A + w_(h10) * h * dA + w_(h01) * B + w_(h11) * h * dB
-    dpts = (w_(6 * u ** 2 - 6 * u) * A + w_(3 * u ** 2 - 4 * u + 1) * h * dA
-            + w_(-6 * u ** 2 + 6 * u) * B + w_(3 * u ** 2 - 2 * u) * h * dB) / h
-    lam_pts = (1 - u)[None, None, :] * lam[:, :-1, None] + u[None, None, :] * lam[:, 1:, None]
-    r_all = np.concatenate([pts.reshape(K, -1, 3), r[:, -1:]], axis=1)
-    d_all = np.concatenate([dpts.reshape(K, -1, 3), dr[:, -1:]], axis=1)
-    lam_all = np.concatenate([lam_pts.reshape(K, -1), lam[:, -1:]], axis=1)
-    return r_all, d_all / np.linalg.norm(d_all, axis=-1, keepdims=True), lam_all
+    H0, H1, D0, D1, L = hermite_matrices(n, rod_substeps(n))
+    along = lambda X, H: np.einsum("kni,nm->kmi", X, H)
+    pts = along(r, H0) + h * along(dr, H1)
+    d_all = along(r, D0) / h + along(dr, D1)
+    return pts, d_all / np.linalg.norm(d_all, axis=-1, keepdims=True), lam @ L
 
 
 def centreline(mech: Mechanism, sols, wrench=None):

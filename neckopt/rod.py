@@ -23,12 +23,26 @@ import casadi as ca
 
 from .config import Spring
 
-def _rhs(spring: Spring, F_tip, M_tip, p, r, Q):
+def _rhs(stiffness, F_tip, M_tip, p, r, Q):
+    """(r', Q') at (r, Q); stiffness = (K l0, [beta0; beta0; C0]), numbers or expressions."""
+    axial, rigidities = stiffness
     m = M_tip + ca.cross(p - r, F_tip)
-    u = (Q.T @ m) / ca.DM([spring.beta0, spring.beta0, spring.C0])
+    u = (Q.T @ m) / rigidities
     axis = Q[:, 2]
-    lam = 1 + ca.dot(F_tip, axis) / (spring.rate * spring.free_length)
+    lam = 1 + ca.dot(F_tip, axis) / axial
     return lam * axis, Q @ ca.skew(u)
+
+
+def _step(y, F_tip, M_tip, p, stiffness, h):
+    """The classical Runge-Kutta step of length h from y = [r; vec Q]."""
+    def f(y_):
+        dr, dQ = _rhs(stiffness, F_tip, M_tip, p, y_[:3], ca.reshape(y_[3:], 3, 3))
+        return ca.vertcat(dr, ca.vec(dQ))
+    k1 = f(y)
+    k2 = f(y + h / 2 * k1)
+    k3 = f(y + h / 2 * k2)
+    k4 = f(y + h * k3)
+    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 @functools.lru_cache(maxsize=32)
@@ -36,17 +50,28 @@ def step_function(spring: Spring, n: int) -> ca.Function:
     """One Runge-Kutta step of length l0 / n: (y = [r; vec Q], w = [F_tip; M_tip; p]) -> y."""
     y = ca.SX.sym("y", 12)
     w = ca.SX.sym("w", 9)
-    F_tip, M_tip, p = w[:3], w[3:6], w[6:]
-    h = spring.free_length / n
+    stiffness = (spring.rate * spring.free_length, ca.DM([spring.beta0, spring.beta0, spring.C0]))
+    return ca.Function("rod_step", [y, w], [_step(y, w[:3], w[3:6], w[6:], stiffness, spring.free_length / n)],
+                       ["y", "w"], ["y_next"])
 
-    def f(y_):
-        dr, dQ = _rhs(spring, F_tip, M_tip, p, y_[:3], ca.reshape(y_[3:], 3, 3))
-        return ca.vertcat(dr, ca.vec(dQ))
-    k1 = f(y)
-    k2 = f(y + h / 2 * k1)
-    k3 = f(y + h / 2 * k2)
-    k4 = f(y + h * k3)
-    return ca.Function("rod_step", [y, w], [y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], ["y", "w"], ["y_next"])
+
+@functools.lru_cache(maxsize=8)
+def spring_step_function(n: int) -> ca.Function:
+    """step_function with the spring as inputs (the co-design's): (y, w = [F_tip; M_tip; p; K;
+    l0; beta0; C0]) -> y, the step l0 / n."""
+    y = ca.SX.sym("y", 12)
+    w = ca.SX.sym("w", 13)
+    K, l0, beta0, C0 = ca.vertsplit(w[9:])
+    return ca.Function("rod_spring_step", [y, w],
+                       [_step(y, w[:3], w[3:6], w[6:9], (K * l0, ca.vertcat(beta0, beta0, C0)), l0 / n)],
+                       ["y", "w"], ["y_next"])
+
+
+def _accumulated(step: ca.Function, n: int, w):
+    y0 = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)))
+    ys = step.mapaccum(n)(y0, ca.repmat(w, 1, n))
+    end = ys[:, -1]
+    return end[:3], ca.reshape(end[3:], 3, 3), ys
 
 
 def integrate(spring: Spring, n: int, F_tip, M_tip, p):
@@ -55,10 +80,12 @@ def integrate(spring: Spring, n: int, F_tip, M_tip, p):
     One step Function accumulated n times: the expression (and the generated code) holds one
     step, not n copies of it.
     """
-    y0 = ca.vertcat(ca.DM.zeros(3), ca.vec(ca.DM.eye(3)))
-    ys = step_function(spring, n).mapaccum(n)(y0, ca.repmat(ca.vertcat(F_tip, M_tip, p), 1, n))
-    end = ys[:, -1]
-    return end[:3], ca.reshape(end[3:], 3, 3), ys
+    return _accumulated(step_function(spring, n), n, ca.vertcat(F_tip, M_tip, p))
+
+
+def integrate_spring(n: int, F_tip, M_tip, p, spring):
+    """integrate with the spring = (K, l0, beta0, C0) as expressions (the co-design's)."""
+    return _accumulated(spring_step_function(n), n, ca.vertcat(F_tip, M_tip, p, spring))
 
 
 def vee(S):

@@ -63,6 +63,28 @@ def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
 
 
+def spine_rows_3d(rows, n: int, S: int, sp, lim, M_ref: float):
+    """What a 3D spine's limit rows (codesign_pose._spine_rows_3d) imply at one pose of n cables
+    and S points: the clearance margin (m), the largest wire shear stress (Pa), and the coil gap's
+    rows (its bound B / M_ref, then (B^2 - |m_b|^2) / M_ref^2 per point)."""
+    import math
+    import numpy as np
+    from neckopt import codesign_pose, limits
+    need = sp.coil_radius + sp.wire_diameter / 2 + lim.clearance + codesign_pose.CLEARANCE_ALLOWANCE
+    clearance = need * np.sqrt(rows[:n * S].min() + 1) - need + codesign_pose.CLEARANCE_ALLOWANCE
+    bound, square = (rows[n * S + i * S:n * S + (i + 1) * S] for i in range(2))
+    wahl = limits.wahl_factor(2 * sp.coil_radius / sp.wire_diameter)
+    tau = ((1 - codesign_pose.STRESS_ALLOWANCE) * sp.max_shear_stress
+           - 16 * wahl * (bound * M_ref - bending_from_rows(bound, square, M_ref)) / (math.pi * sp.wire_diameter ** 3))
+    return clearance, tau.max(), rows[(n + 2) * S:]
+
+
+def bending_from_rows(bound, square, M_ref: float):
+    """|m_b| at each point from a limit's pair of rows B / M_ref and (B^2 - |m_b|^2) / M_ref^2."""
+    import numpy as np
+    return np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
+
+
 def layout_angles(layout: str) -> list:
     """The cable angles (deg) of configs/<layout>.yaml."""
     import yaml

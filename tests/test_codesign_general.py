@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import ROOT, codesign_config, layout_angles, neighbours, slot_jacobians_match_differences
+from conftest import (ROOT, bending_from_rows, codesign_config, layout_angles, neighbours,
+                      slot_jacobians_match_differences, spine_rows_3d)
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
 from neckopt.design import design, general_check_grid, general_kind, general_minmax_value, limits_at
@@ -89,7 +90,6 @@ def _block_against_production(mech):
     K, l0, h0, beta0, C0 = codesign.spring_constants(sp, values, False)
     S = codesign_pose.SAMPLES + 1
     M_ref = float(mech.spring.rate * (mech.spring.free_length - mech.t0)) * mech.t0
-    wahl = limits.wahl_factor(2 * sp.coil_radius / sp.wire_diameter)
     for k, (s_, p_) in enumerate(POSES):
         w = np.array(init(x0, [s_, p_, 1.0])).ravel()
         q7 = [s_, p_, at.t0, *mech.payload.nominal, at.base_radius, at.platform_radius]
@@ -98,19 +98,12 @@ def _block_against_production(mech):
         np.testing.assert_allclose(T, sols.tensions[k], rtol=1e-9)
         rows = np.array(spine(x0, [s_, p_, 1.0], w)[0]).ravel()
         n = at.n_cables
-        clear = rows[:n * S].reshape(n, S)
-        need = sp.coil_radius + sp.wire_diameter / 2 + lim.clearance + codesign_pose.CLEARANCE_ALLOWANCE
-        clearance = (need * np.sqrt(clear.min() + 1)) - need + codesign_pose.CLEARANCE_ALLOWANCE
+        clearance, tau, gap_rows = spine_rows_3d(rows, n, S, sp, lim, M_ref)
         assert clearance == pytest.approx(marg.clearance[k], abs=3e-6)
-        bound, square = (rows[n * S + i * S:n * S + (i + 1) * S] for i in range(2))
-        bend = np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
-        tau = ((1 - codesign_pose.STRESS_ALLOWANCE) * sp.max_shear_stress
-               - 16 * wahl * (bound * M_ref - bend) / (math.pi * sp.wire_diameter ** 3))
-        assert sp.max_shear_stress - tau.max() == pytest.approx(marg.shear_stress[k], rel=1e-4)
+        assert sp.max_shear_stress - tau == pytest.approx(marg.shear_stress[k], rel=1e-4)
         # the coil gap's bound is one row: the linear spine's compression is uniform along it
         assert len(rows) == (n + 3) * S + 1
-        bound, square = rows[(n + 2) * S], rows[(n + 2) * S + 1:]
-        bend = np.sqrt(np.maximum((bound * M_ref) ** 2 - square * M_ref ** 2, 0))
+        bend = bending_from_rows(gap_rows[0], gap_rows[1:], M_ref)
         gap = h0 * (at.t0 / l0 - sp.coil_radius * bend / beta0) - sp.wire_diameter
         assert gap.min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
     return sols.out_of_plane("twist")
@@ -241,15 +234,19 @@ def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
 
 
 def test_other_spines_on_general_layouts_are_refused(mech):
-    """The rod everywhere; the elastica (the planar graph form) where the planar distribution does
-    not exist -- three cables; on six it runs (tests/test_codesign_planar.py)."""
+    """The elastica (the planar graph form) where the planar distribution does not exist -- three
+    cables; on six it runs (tests/test_codesign_planar.py); the rod on three cables only
+    (tests/test_codesign_rod.py); an unknown spine everywhere."""
     if mech.n_cables == 3:
         with pytest.raises(InputError, match="planar distribution, which does not exist"):
             codesign.codesign(mech, "minmax", "max", model="elastica")
+        codesign.check_options(mech, "rod", None)
     else:
         codesign.check_options(mech, "elastica", None)
+        with pytest.raises(InputError, match="model 'rod'.*three cables"):
+            codesign.codesign(mech, "average", "max", model="rod")
     with pytest.raises(InputError, match="spines"):
-        codesign.codesign(mech, "minmax", "max", model="rod")
+        codesign.codesign(mech, "minmax", "max", model="shooting")
 
 
 def test_cli_codesigns_a_general_layout_under_its_own_distribution(capsys, tri_optimum):

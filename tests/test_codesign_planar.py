@@ -215,8 +215,8 @@ def test_turned_four_cables__the_paper_elastica_codesign(turned, paper_elastica_
 def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_factory, hexa):
     """The elastica is the planar graph form: a three-cable layout (no planar distribution) is
     refused with the reason, as are min-norm with the elastica, the elastica's min-average of
-    T_max on six cables (codesign.AVERAGE_KKT) and the rod everywhere; the CLI's check (api.codesign_check)
-    says the same before any computation."""
+    T_max on six cables (codesign.AVERAGE_KKT); the CLI's check (api.codesign_check) says the same
+    before any computation."""
     tri = codesign_config(tmp_path_factory, "tri120_codesign", {"cable_angles_deg": layout_angles("tri120")})
     with pytest.raises(InputError, match="planar distribution, which does not exist there.*use model 'linear'$"):
         codesign.codesign(tri, "minmax", "max", model="elastica")
@@ -227,5 +227,3 @@ def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_f
     api.codesign_check(hexa, "elastica", None, "average", "sum")
     api.codesign_check(hexa, "elastica", "planar")
     api.codesign_check(hexa, "elastica", None)
-    with pytest.raises(InputError, match="not built for the rod"):
-        codesign.codesign(hexa, "minmax", "max", model="rod")
