@@ -20,8 +20,9 @@ symbolic; started from the linear co-design's optimum), on the paper's layout wi
 distribution; on any other layout the general linear spine of SPEC 5, each pose a block held to
 the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or the elastica
 where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
-least sum T^2's KKT system) -- the design quadrature and check grid design.py's general ones,
-over one period of the layout. The poses' physics is
+least sum T^2's KKT system), or the rod on three cables (its unknowns held to the balance and
+the RK4 tip conditions, the min-average only) -- the design quadrature and check grid design.py's
+general ones, over one period of the layout. The poses' physics is
 codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
 the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
@@ -82,7 +83,7 @@ JIT = False
 ROD_JIT = True
 OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
-#: planar distribution exists, the rod off the paper's layout (under min-norm).
+#: planar distribution exists, the rod on three cables off the paper's layout (check_options).
 MODELS = ("linear", "elastica", "rod")
 #: Why the elastica's min-average of T_max is not offered on more than four cables (that of T_sum,
 #: without the levels, converged: 293 iterations at hex60_codesign).

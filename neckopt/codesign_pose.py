@@ -342,7 +342,7 @@ def _general_state(mech, q, consts, d, r, w) -> PoseState:
         y, dy = spring_model.linear_shape(t, -M_tip[0], F_tip[1], py, F2, beta, t0)
         pts = ca.vertcat(x, y, t)
         tan = ca.vertcat(dx, dy, ca.DM.ones(1, SAMPLES + 1))
-        return _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, t0 / l0, base, top)
+        return _spine_rows_3d(mech, consts, d, r, p, F_tip, M_tip, pts, tan, t0 / l0, base, top)
     return PoseState(q, T, eqs, ca.SX(0, 1), None, base, top, spine)
 
 
@@ -367,11 +367,11 @@ def _rod_state(mech, q, consts, d, r, w) -> PoseState:
         step = l0 / n
         pts = Y[:3, :] @ H0 + step * (dr @ H1)
         tan = Y[:3, :] @ D0 / step + dr @ D1
-        return _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, lam @ L, base, top)
+        return _spine_rows_3d(mech, consts, d, r, p, F_tip, M_tip, pts, tan, lam @ L, base, top)
     return PoseState(q, T, eqs, ca.MX(0, 1), None, base, top, spine)
 
 
-def _spine_rows_3d(mech, consts, d, r, t0, p, F_tip, M_tip, pts, tan, lam, base, top):
+def _spine_rows_3d(mech, consts, d, r, p, F_tip, M_tip, pts, tan, lam, base, top):
     """The limits' rows >= 0 along a 3D centreline (points and tangents 3 x S, the local
     compression lambda): the clearance at the points, the stress and coil gap from the internal
     moment m = M_tip + (p - r) x F_tip across the tangent (as its square) and the axial load."""
