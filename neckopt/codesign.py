@@ -252,7 +252,9 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     st_c = state(mech, model, v, consts, qc[0], qc[1], w)
     pair_rows = ca.Function("pairs", [x, qc, w], [qc[2] * cable_pair(mech, st_c, qc[3:3 + n_pairs], qc[3 + n_pairs:]),
                                                  st_c.eqs])
-    # Pose-free limits: the buckling margin, the spring index, a compressed spring.
+    # Pose-free limits: the buckling margin, the spring index, a compressed spring. (With the rod,
+    # limits.margins takes each pose's own F2, below K (l0 - t0) where the cables bend it: the row
+    # at K (l0 - t0) asks for more, and the check holds a fortiori.)
     crit = 4 * math.pi ** 2 * beta0 / (l0 * v["t0"])
     # Scaled by the config's compression, not F2 itself (whose zero at l0 = t0 would blow up the row).
     glob = ca.Function("glob", [x], [ca.vertcat((crit - lim.buckling_margin * F2) / F2_ref,
@@ -625,12 +627,12 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
         raise InputError("model 'rod' on the paper's layout: the co-design's rod block under the planar distribution "
                          "(distribution._planar_rod with the spring symbolic) is not built (README: Known "
                          "limitations); use model 'linear' or 'elastica', or the rod on another layout")
-    if model == "rod" and objective == "minmax":
-        raise InputError(f"objective 'minmax' with model 'rod': {ROD_MINMAX}; use objective 'average', or model "
-                         "'linear'")
     if model == "rod" and mech.n_cables > 3:
         raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
                          "on three cables (square blocks); use model 'linear'")
+    if model == "rod" and objective == "minmax":
+        raise InputError(f"objective 'minmax' with model 'rod': {ROD_MINMAX}; use objective 'average', or model "
+                         "'linear'")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "

@@ -15,7 +15,7 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
 * Three cables off the paper's layout, rod: a block w = zeta = (p_x, p_y, psi, F_x, F_y, F2,
   M_x, M_y, M_z, T) held to general.py's rod equations (the balance and the six tip conditions of
   rod.py's RK4 integration, rod.integrate_spring: the spring as inputs), square; started by
-  Newton from the linear block's solution; its limits at limits.py's points of the rod
+  Newton from the linear block's solution, continued in theta_p; its limits at limits.py's points of the rod
   (the step ends and cubic Hermite points between them), its own local compression in the gap.
 * Any other layout where the planar distribution exists, elastica: a block w = zeta = (s0, F1,
   M, the profile at the nodes, T) held to the planar system's equations (the in-plane balance,
@@ -152,7 +152,7 @@ def general_block(mech: Mechanism, spine: str = "linear") -> tuple[ca.Function, 
     F_tip, M_tip; the rod's states at its step ends, 12 x rod_nodes), `start` (q, spring) -> w
     and the bounds of w (general.py's scaled units: distribution.BOX). The linear spine's start:
     Newton from the straight spine, continued in theta_p; the rod's: Newton from the linear
-    block's solution (its offset, twist and tensions, and its loads)."""
+    block's solution (its offset, twist and tensions, and its loads), continued likewise."""
     return _general_block(general.physics(mech), spine)
 
 
@@ -224,16 +224,21 @@ def _newton(name: str, block: ca.Function) -> ca.Function:
 
 
 def _rod_start(mech, name, block, balance_rows, nz, N) -> ca.Function:
-    """(q, spring) -> w of the rod's block: Newton from the linear block's solution at the pose
-    (distribution._rod_start's map: the same offset, twist and tensions, and its loads), with
-    least-squares multipliers for a KKT block."""
+    """(q, spring) -> w of the rod's block: Newton from the linear block's solution at theta_p /
+    START_STEPS (distribution._rod_start's map: the same offset, twist and tensions, and its
+    loads), with least-squares multipliers for a KKT block, then continued in theta_p as the
+    production's rod is where Newton loses a pose."""
     lin_block, lin_start, _ = _general_block(mech, "linear")
     scale = ca.DM(general._scales(mech, N, "rod")[0])
     q, spr = ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
-    _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q, spr])[0], q, spr])
+    q1 = ca.vertcat(q[0], q[1] / START_STEPS, q[2:])
+    _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q1, spr])[0], q1, spr])
     zeta0 = ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin, T.T) / scale
-    w0 = _with_multipliers(balance_rows, zeta0, q, spr, block.size1_in(0), nz, N)
-    return ca.Function(f"{name}_start", [q, spr], [_newton(name, block)(w0, ca.vertcat(q, spr))])
+    wk = _with_multipliers(balance_rows, zeta0, q1, spr, block.size1_in(0), nz, N)
+    rf = _newton(name, block)
+    for k in range(1, START_STEPS + 1):
+        wk = rf(wk, ca.vertcat(q[0], q[1] * k / START_STEPS, q[2:], spr))
+    return ca.Function(f"{name}_start", [q, spr], [wk])
 
 
 def _continued_start(name: str, block: ca.Function, balance_rows: ca.Function, nz: int, N: int,

@@ -243,8 +243,9 @@ def test_other_spines_on_general_layouts_are_refused(mech):
         codesign.check_options(mech, "rod", None)
     else:
         codesign.check_options(mech, "elastica", None)
-        with pytest.raises(InputError, match="model 'rod'.*three cables"):
-            codesign.codesign(mech, "average", "max", model="rod")
+        for objective in ("average", "minmax"):          # the cable count is named first
+            with pytest.raises(InputError, match="model 'rod'.*three cables"):
+                codesign.codesign(mech, objective, "max", model="rod")
     with pytest.raises(InputError, match="spines"):
         codesign.codesign(mech, "minmax", "max", model="shooting")
 
