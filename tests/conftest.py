@@ -63,6 +63,16 @@ def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
 
 
+def design_x(mech, scale: float = 1.0, kept=("active_coils",)):
+    """(space, x): a config's co-design space and its own design as the NLP's scaled variables,
+    every free variable but those `kept` multiplied by `scale` (another design to test at)."""
+    import numpy as np
+    from neckopt import codesign
+    sp_ = codesign.space(mech)
+    start = codesign.start_values(mech)
+    return sp_, np.array([start[n] * (1.0 if n in kept else scale) / codesign.SCALE[n] for n in sp_.free])
+
+
 def spine_rows_3d(rows, n: int, S: int, sp, lim, M_ref: float):
     """What a 3D spine's limit rows (codesign_pose._spine_rows_3d) imply at one pose of n cables
     and S points: the clearance margin (m), the largest wire shear stress (Pa), and the coil gap's

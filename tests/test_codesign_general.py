@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import (ROOT, bending_from_rows, codesign_config, layout_angles, neighbours,
+from conftest import (ROOT, bending_from_rows, codesign_config, design_x, layout_angles, neighbours,
                       slot_jacobians_match_differences, spine_rows_3d)
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
@@ -49,12 +49,6 @@ def tri_optimum(tri):
 POSES = ((0.7, math.radians(18)), (2.0, math.radians(12)), (4.1, math.radians(20)))
 
 
-def _design_x(mech, scale=1.0):
-    sp_ = codesign.space(mech)
-    start = codesign.start_values(mech)
-    return sp_, np.array([start[n] * (scale if n != "active_coils" else 1.0) / codesign.SCALE[n] for n in sp_.free])
-
-
 def test_block__solved__is_the_production_solve_and_its_limits(mech):
     """At the config's design (its spring by the formulas), each pose's block started by Newton
     solves its equations; its tensions are the production solve's (three cables: the unique
@@ -77,7 +71,7 @@ def test_block_on_a_skewed_four_cable_layout_with_radius_lists(tmp_path_factory)
 
 def _block_against_production(mech):
     """The block test's checks at POSES; returns the production twist there."""
-    sp_, x0 = _design_x(mech)
+    sp_, x0 = design_x(mech)
     node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(mech, values, True)
@@ -112,7 +106,7 @@ def _block_against_production(mech):
 def test_constraint_jacobian_matches_finite_differences(mech):
     """Every row's derivatives in the design x and the block w by central differences (the block
     perturbed off its solution: any point will do)."""
-    sp_, x0 = _design_x(mech, 1.02)
+    sp_, x0 = design_x(mech, 1.02)
     fns = codesign._slot_functions(mech, sp_, "minmax", "max")
     init = fns[5]
     q = np.array([0.9, math.radians(17), 1.0])

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import ROOT, codesign_config, layout_angles, neighbours, slot_jacobians_match_differences
+from conftest import (ROOT, codesign_config, design_x, layout_angles, neighbours,
+                      slot_jacobians_match_differences)
 from neckopt import api, codesign, codesign_pose, statics
 from neckopt.config import InputError
 from neckopt.design import general_check_grid, general_kind, general_minmax_value
@@ -63,12 +64,6 @@ def hex_optimum(hexa, tmp_path_factory):
     return res
 
 
-def _design_x(mech):
-    sp_ = codesign.space(mech)
-    start = codesign.start_values(mech)
-    return sp_, np.array([start[n] / codesign.SCALE[n] for n in sp_.free])
-
-
 @pytest.mark.parametrize("which", ["hexa", "turned"])
 def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, request):
     """At the config's design (its spring by the formulas), each pose's block started by Newton
@@ -76,7 +71,7 @@ def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, 
     cables: the least sum T^2; four: the square system), and the margins its rows imply are
     limits.margins' (the production centreline from the nodes, refined between its samples)."""
     mech = request.getfixturevalue(which)
-    sp_, x0 = _design_x(mech)
+    sp_, x0 = design_x(mech)
     node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", "elastica")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(mech, values, True)
@@ -133,7 +128,7 @@ def test_turned_four_cables_block__the_paper_block_turned(turned, tmp_path_facto
 def test_constraint_jacobian_matches_finite_differences(hexa):
     """Every row's derivatives in the design x and the block w (zeta and the KKT multipliers) by
     central differences (the block perturbed off its solution: any point will do)."""
-    sp_, x0 = _design_x(hexa)
+    sp_, x0 = design_x(hexa)
     x0 = x0 * 1.02
     fns = codesign._slot_functions(hexa, sp_, "minmax", "max", "elastica")
     init = fns[5]

@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import ROOT, bending_from_rows, neighbours, slot_jacobians_match_differences, spine_rows_3d
+from conftest import (ROOT, bending_from_rows, design_x, neighbours, slot_jacobians_match_differences,
+                      spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
 from neckopt.design import general_average_value, general_check_grid, general_kind
 
+#: Kept at the config's value where a test scales the design (free_length: t0 < l0 must hold).
+KEPT = ("active_coils", "free_length")
 POSES = ((0.7, math.radians(18)), (2.0, math.radians(12)), (4.1, math.radians(20)))
 
 
@@ -30,13 +33,6 @@ def tri_rod_optimum(tri):
     return res
 
 
-def _design_x(mech, scale=1.0):
-    sp_ = codesign.space(mech)
-    start = codesign.start_values(mech)
-    return sp_, np.array([start[n] * (1.0 if n in ("active_coils", "free_length") else scale) / codesign.SCALE[n]
-                          for n in sp_.free])
-
-
 @pytest.mark.parametrize("scale", [1.0, 0.8])
 def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
     """At the config's design and at a smaller one (radii, wire and coil radius x 0.8: another
@@ -45,7 +41,7 @@ def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
     (general.py's residual, the spring as numbers), and the margins its rows imply are
     limits.margins' (the same Hermite points, refined between them): clearance to 3 um, stress and
     coil gap (the rod's own local compression) to 1e-4 relative."""
-    sp_, x0 = _design_x(tri, scale)
+    sp_, x0 = design_x(tri, scale, kept=KEPT)
     node, slot, spine, glob, pairs, init = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(tri, values, True)
@@ -87,7 +83,7 @@ def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
 def test_constraint_jacobian_matches_finite_differences(tri):
     """Every row's derivatives in the design x and the rod block w by central differences (the
     block perturbed off its solution: any point will do)."""
-    sp_, x0 = _design_x(tri, 1.02)
+    sp_, x0 = design_x(tri, 1.02, kept=KEPT)
     fns = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
     q = np.array([0.9, math.radians(17), 1.0])
     qc = np.r_[q, np.eye(3)[1], 0.3, 0.7]
