@@ -22,7 +22,8 @@ the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or
 where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
 least sum T^2's KKT system), or the rod on three cables (its unknowns held to the balance and
 the RK4 tip conditions, the min-average only) -- the design quadrature and check grid design.py's
-general ones, over one period of the layout. The poses' physics is
+general ones, over one period of the layout. The rod's min-average also runs on the paper's
+layout, each pose a block of its planar distribution's reduction (codesign_pose.paper_rod_block). The poses' physics is
 codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
 the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
@@ -56,7 +57,7 @@ import numpy as np
 
 from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
-                            init_block, pairs, state)
+                            init_block, pairs, state, uses_general_block)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
@@ -83,20 +84,30 @@ JIT = False
 ROD_JIT = True
 OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
-#: planar distribution exists, the rod on three cables off the paper's layout (check_options).
+#: planar distribution exists, the rod on three cables and on the paper's layout (check_options).
 MODELS = ("linear", "elastica", "rod")
 #: Why the elastica's min-average of T_max is not offered on more than four cables (that of T_sum,
 #: without the levels, converged: 293 iterations at hex60_codesign).
 AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block and a level at each of the 256 quadrature "
                "nodes) did not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations "
                "in 10 min)")
-#: Why the rod's co-design is not offered on redundant layouts.
-ROD_KKT = ("not offered: its blocks would be the min-norm's KKT system through the rod's integration (third "
-           "derivatives of the RK4 steps in the NLP's Hessian), not built or measured")
-#: Why the rod's min-max co-design is not offered (its min-average converged in one round).
-ROD_MINMAX = ("not offered: its NLP did not converge where it was tried (configs/tri120_codesign.yaml, T_max and "
-              "T_sum: IPOPT's 500 iterations, warm and cold, with restoration phases, in the exchange's 2nd-4th "
-              "round, once several poses were held)")
+#: Why the rod's co-design is not offered on redundant layouts other than the paper's.
+ROD_KKT = ("not offered: its blocks are the min-norm's KKT system through the rod's integration (third "
+           "derivatives of the RK4 steps in the NLP's Hessian); tried once (configs/hex60_codesign.yaml, the "
+           "min-average T_sum: solved in one round, 53.400988 N, the production's quadrature) it took 15 min with "
+           "its compile, too long to test")
+#: The rod's min-max: IPOPT's adaptive barrier (with the monotone one the warm and the cold starts
+#: of the exchange's 2nd round ran to 500 iterations through restoration phases at tri120 and the
+#: prototype, where the rod's worst pose moves from the largest bend to a small one).
+_ROD_MINMAX = {"ipopt.mu_strategy": "adaptive"}
+#: Why the rod's min-max is not offered on three cables (it is on the paper's layout).
+ROD_MINMAX = ("not offered: at configs/tri120_codesign.yaml (T_max) IPOPT reached the straight pose's bound, "
+              "(min_compression - m g) / 3, within ~130 iterations of the first round and then wandered along the "
+              "flat set of designs that attain it (only the tie-break tells them apart) to its 500 iterations")
+#: The straight spine (theta_s, theta_p), held by the rod's min-max from its first round: bending
+#: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
+#: straight one, which the check grid (theta_p > 0) leaves out.
+STRAIGHT = (0.0, 0.0)
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 #: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
@@ -339,7 +350,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL),
             # The rod's Hessian stays a graph of its step's calls: expanded, each slot would inline
             # the RK4 integration's second derivatives (codesign_pose).
-            **({"expand": False} if model == "rod" else {})}
+            **({"expand": False} if model == "rod" else {}),
+            **(_ROD_MINMAX if model == "rod" and objective == "minmax" else {})}
     solver = nlp_solver(name, nlp, "ipopt", opts, jit=ROD_JIT if model == "rod" else JIT)
     warm = nlp_variant(solver, name + "_warm", {**opts, **_WARM})
     return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels, tuple(switched))
@@ -420,11 +432,11 @@ def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
     """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
     except under min-norm on a redundant layout, whose blocks hold the least-norm tensions without
     their limits (codesign_pose), the production's wherever those are within the limits (the
-    planar elastica's least sum T^2 is the production's as it is) -- and off the paper's layout
-    design.py's Newton tensions and blocks there (the worst-pose search's start; None on the
-    paper's layout)."""
+    planar elastica's least sum T^2 is the production's as it is) -- and, off the paper's layout
+    and with the rod, design.py's Newton tensions and blocks there (the worst-pose search's start;
+    None for the paper's closed form and elastica)."""
     from .design import general_kind, general_tensions
-    if at.is_paper_layout:
+    if not uses_general_block(at, model):
         return sols.tensions, None
     kind = general_kind(at, model, None)[1]
     T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [at.base_radius], [at.platform_radius])
@@ -481,10 +493,11 @@ def _lost_pose(sols, active) -> str:
 
 def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
-    production worst-pose search (design._continuous_max, or _general_worst off the paper's layout,
-    from held_tensions' Newton tensions and blocks) at the designed mechanism `at`."""
+    production worst-pose search (design._continuous_max, the paper's closed form and elastica; else
+    _general_worst, as design.py's rod on the paper's layout, from held_tensions' Newton tensions
+    and blocks) at the designed mechanism `at`."""
     from .design import _cell, _continuous_max, _general_worst, general_kind
-    if not at.is_paper_layout:
+    if uses_general_block(at, model):
         a, b = at.base_radius, at.platform_radius
         return _general_worst(at, measure, model, general_kind(at, model, None)[1], a, b, sols.theta_s,
                               sols.theta_p, *newton, _cell(at))
@@ -604,7 +617,8 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     with its limits not binding); the elastica under the planar distribution, on the paper's
     layout and on the others where planar exists (general.planar_exists), its min-average of
     T_max with more than four cables excepted (AVERAGE_KKT); the rod's min-average on three
-    cables off the paper's layout (ROD_MINMAX, ROD_KKT)."""
+    cables and on the paper's layout under its planar distribution (ROD_KKT), its min-max on the
+    paper's layout (ROD_MINMAX)."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
@@ -623,16 +637,12 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
             raise InputError(f"objective 'average' of T_max with model 'elastica' on {mech.name} ({mech.n_cables} "
                              f"cables): {AVERAGE_KKT}; use objective 'minmax', measure 'sum', or model 'linear'")
         return
-    if model == "rod" and mech.is_paper_layout:
-        raise InputError("model 'rod' on the paper's layout: the co-design's rod block under the planar distribution "
-                         "(distribution._planar_rod with the spring symbolic) is not built (README: Known "
-                         "limitations); use model 'linear' or 'elastica', or the rod on another layout")
-    if model == "rod" and mech.n_cables > 3:
+    if model == "rod" and mech.n_cables > 3 and not mech.is_paper_layout:
         raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
-                         "on three cables (square blocks); use model 'linear'")
-    if model == "rod" and objective == "minmax":
-        raise InputError(f"objective 'minmax' with model 'rod': {ROD_MINMAX}; use objective 'average', or model "
-                         "'linear'")
+                         "on three cables and on the paper's layout (square blocks); use model 'linear'")
+    if model == "rod" and objective == "minmax" and not mech.is_paper_layout:
+        raise InputError(f"objective 'minmax' with model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_MINMAX}; "
+                         "use objective 'average', or model 'linear'; the rod's min-max runs on the paper's layout")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
@@ -654,7 +664,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
         iterations and seconds the result includes, not its rounds), or "rod" (each pose a block
         of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
-        three cables off the paper's layout, the min-average; started likewise).
+        three cables, and the paper's layout under its planar distribution; the min-average;
+        started likewise).
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
     (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
@@ -703,6 +714,8 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             cable_active = list(lin.cable_cuts)
         else:
             begun = f" (from the config's design: the linear co-design to start from {lin.status})"
+    if model == "rod" and objective == "minmax":
+        active = list(dict.fromkeys([STRAIGHT, *active]))[:CAPACITY]
     x0 = np.array([min(max(first[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
     lbx = np.array(sp_.lower) / np.array([SCALE[n] for n in sp_.free])
     ubx = np.array(sp_.upper) / np.array([SCALE[n] for n in sp_.free])
@@ -723,7 +736,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     scale = np.array([SCALE[n] for n in sp_.free])
     values = sp_.values(x0 * scale)
     spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure, model)[1], [])
-    lam = None
+    lam, seen = None, -math.inf
 
     def slots(poses, n):
         pad = poses + [poses[0] if poses else (0.0, 0.0)] * (n - len(poses))
@@ -745,6 +758,11 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         # last solve left it.
         x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs, qp]), con.reshape(3, -1)[:2],
                                                      spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + n_pairs).T[:2]))
+        if model == "rod" and objective == "minmax":
+            # The level starts at the largest measure the check found, not below it: the rod's
+            # worst pose can move far (from the largest bend to a small one: 6.9 N at the
+            # prototype), and IPOPT's warm start from rows that far violated failed.
+            x[len(x0)] = max(x[len(x0)], seen)
         free = np.r_[np.full(prob.n_levels, np.inf), np.tile(box, blocks.total // max(len(box), 1))]
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
@@ -775,12 +793,14 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             status, message = "failed", f"{lost} (round {rounds})"
             break
         new = _worst_poses(mech, sols, meas, held, objective, active, value)
+        seen = float(np.nanmax(np.where(sols.success, meas, -np.inf)))
         if objective == "minmax" and not new:
             # Between the grid's poses: design.py's local worst-pose search at the design.
             continuous = _continuous_worst(at, measure, sols, model, newton)
             continuous_value = continuous[0]
             if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
                 new.append(continuous[1:])
+                seen = max(seen, continuous[0])
         new_spine, failing = _spine_worst(sols, spine_active)
         new_cable, cable_failing = _cable_worst(at, sols, cable_active)
         if cable_failing and not new_cable:

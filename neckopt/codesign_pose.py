@@ -17,6 +17,9 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
   rod.py's RK4 integration, rod.integrate_spring: the spring as inputs), square; started by
   Newton from the linear block's solution, continued in theta_p; its limits at limits.py's points of the rod
   (the step ends and cubic Hermite points between them), its own local compression in the gap.
+* The paper's layout, rod: a block w = zeta_p = (s0, F1, F2, M, S, delta) of its planar
+  distribution's reduction (distribution._planar_rod, T_i = (S + delta/2 cos(alpha_i - theta_s)) l_i)
+  held to the in-plane components of the same rod equations; its limits as the three cables'.
 * Any other layout where the planar distribution exists, elastica: a block w = zeta = (s0, F1,
   M, the profile at the nodes, T) held to the planar system's equations (the in-plane balance,
   the collocated (18), the two odd rows; distribution.planar_elastica_equations) -- square for
@@ -168,12 +171,72 @@ def _general_block(mech: Mechanism, spine: str):
     n_eq = 6 if spine == "linear" else 12
     zeta, lam = Sym.sym("zeta", nz), Sym.sym("lam", n_eq if kkt else 0)
     q, spr = Sym.sym("q", len(general.Q_NAMES)), Sym.sym("spring", 4)
+    g, outs = _balance(mech, layout, spine, zeta * ca.DM(scale), q, spr, F0, L0)
+    eqs = distribution.kkt_equations(g, zeta, lam, slice(nz - N, nz)) if kkt else g
+    name = f"codesign_general_{N}" + ("" if spine == "linear" else f"_{spine}")
+    outs = [eqs, *outs]
+    # w = (zeta, lambda) as one input (MX Functions take whole symbols only).
+    inner = ca.Function(f"{name}_parts", [zeta, lam, q, spr], outs)
+    w = Sym.sym("w", nz + lam.numel())
+    block = ca.Function(name, [w, q, spr], inner.call([w[:nz], w[nz:], q, spr]))
+    balance_rows = ca.Function(f"{name}_balance", [zeta, q, spr], [g])
+
+    if spine == "linear":    # the straight spine (general.py's), Newton continued in theta_p
+        t0, m, a, b = q[2], q[3], q[5], q[6]
+        T0 = general.straight_tensions(layout, spr[0] * (spr[1] - t0), m, mech.gravity, t0, a, b)
+        first = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
+    else:
+        first = _rod_first(mech, N)
+    start = _continued_start(name, block, balance_rows, nz, N, first)
+    box = np.full(w.numel(), np.inf)
+    box[:nz] = distribution.BOX["other"]
+    box[:3] = distribution.BOX["offset"], distribution.BOX["offset"], distribution.BOX["twist"]
+    return block, start, box
+
+
+def paper_rod_block(mech: Mechanism) -> tuple[ca.Function, ca.Function, np.ndarray]:
+    """The rod's pose block on the paper's layout under its planar distribution
+    (distribution._planar_rod, SPEC 2's reduction, the spring symbolic): w = zeta_p = (s0, F1,
+    F2, M, S, delta) scaled, the tensions T_i = (S + delta/2 cos(alpha_i - theta_s)) l_i, held to
+    the in-plane components of general.py's rod equations (the balance along e_s and e_z and about
+    the bending axis, the tip's likewise; the out-of-plane ones vanish by the layout's symmetry),
+    square; `block` and `start` as general_block's (the same outputs), the start Newton from the
+    linear closed form at theta_p / START_STEPS, continued in theta_p."""
+    return _paper_rod_block(general.physics(mech))
+
+
+@functools.lru_cache(maxsize=4)
+def _paper_rod_block(mech: Mechanism):
+    layout = general.layout_of(mech)
+    scale_g, F0, L0 = general._scales(mech, layout.n, "rod")
+    scale = ca.DM(distribution.planar_rod_scale(mech))
+    w, q, spr = ca.MX.sym("w", 6), ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
+    g, outs = _balance(mech, layout, "rod", distribution.planar_rod_expand(mech)(w, q) * ca.DM(scale_g), q, spr,
+                       F0, L0)
+    cs, ss = ca.cos(q[0]), ca.sin(q[0])
+    eqs = ca.vertcat(*(ca.vertcat(cs * g[k] + ss * g[k + 1], g[k + 2], -ss * g[k + 3] + cs * g[k + 4])
+                       for k in (0, 6)))
+    name = "codesign_paper_rod"
+    block = ca.Function(name, [w, q, spr], [eqs, *outs])
+    K, l0, beta0 = spr[0], spr[1], spr[2]
+    q1 = ca.vertcat(q[0], q[1] / START_STEPS, q[2:])
+    _, s0, F1, M, S, delta, _ = _pose_function(mech.gravity).call([q1, ca.vertcat(K, l0, beta0)])
+    first = ca.Function("paper_rod_first", [q, spr], [ca.vertcat(s0, F1, K * (l0 - q[2]), M, S, delta) / scale])
+    start = _continued_start(name, block, ca.Function("balance", [w, q, spr], [eqs]), 6, layout.n, first)
+    return block, start, np.full(6, np.inf)
+
+
+def _balance(mech, layout, spine, z, q, spr, F0, L0):
+    """general.py's equations at z (its zeta in SI) and the pose q, the spring (K, l0, beta0, C0)
+    symbolic: (g, [T, p_x, p_y, psi, F_tip, M_tip] and the rod's states at its step ends): the six
+    balance components (1')-(2') over F0 and F0 L0, and the rod's six tip conditions with their
+    scales."""
     theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
     K, l0, beta0, C0 = ca.vertsplit(spr)
-    z = zeta * ca.DM(scale)
+    N = layout.n
     px, py, psi = z[0], z[1], z[2]
     p = ca.vertcat(px, py, t0)
-    T = z[nz - N:].T
+    T = z[z.numel() - N:].T
     R = general.platform_rotation(theta_s, theta_p, psi)
     if spine == "linear":
         F_tip, M_tip = general.linear_spine_loads(K * (l0 - t0), beta0 * t0 / l0, C0 * t0 / l0,
@@ -183,27 +246,9 @@ def _general_block(mech: Mechanism, spine: str):
         r_end, Q_end, states = rod.integrate_spring(mech.rod_nodes, F_tip, M_tip, p, spr)
     r6, _ = general.balance(layout, R, p, T, m, h, mech.gravity, a, b, F_tip, M_tip)
     g = ca.vertcat(r6[:3] / F0, r6[3:] / (F0 * L0))
-    if spine == "rod":       # general.py's tip conditions and their scales
+    if spine == "rod":
         g = ca.vertcat(g, (r_end - p) / (0.01 * L0), rod.vee(R.T @ Q_end) / 0.01)
-    eqs = distribution.kkt_equations(g, zeta, lam, slice(nz - N, nz)) if kkt else g
-    name = f"codesign_general_{N}" + ("" if spine == "linear" else f"_{spine}")
-    outs = [eqs, T, px, py, psi, F_tip, M_tip] + ([states] if spine == "rod" else [])
-    # w = (zeta, lambda) as one input (MX Functions take whole symbols only).
-    inner = ca.Function(f"{name}_parts", [zeta, lam, q, spr], outs)
-    w = Sym.sym("w", nz + lam.numel())
-    block = ca.Function(name, [w, q, spr], inner.call([w[:nz], w[nz:], q, spr]))
-    balance_rows = ca.Function(f"{name}_balance", [zeta, q, spr], [g])
-
-    if spine == "linear":    # the straight spine (general.py's), Newton continued in theta_p
-        T0 = general.straight_tensions(layout, K * (l0 - t0), m, mech.gravity, t0, a, b)
-        straight = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
-        start = _continued_start(name, block, balance_rows, nz, N, straight)
-    else:
-        start = _rod_start(mech, name, block, balance_rows, nz, N)
-    box = np.full(w.numel(), np.inf)
-    box[:nz] = distribution.BOX["other"]
-    box[:3] = distribution.BOX["offset"], distribution.BOX["offset"], distribution.BOX["twist"]
-    return block, start, box
+    return g, [T, px, py, psi, F_tip, M_tip] + ([states] if spine == "rod" else [])
 
 
 def _with_multipliers(balance_rows: ca.Function, zeta0, q, spr, nw: int, nz: int, N: int):
@@ -223,29 +268,26 @@ def _newton(name: str, block: ca.Function) -> ca.Function:
                          {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
 
 
-def _rod_start(mech, name, block, balance_rows, nz, N) -> ca.Function:
-    """(q, spring) -> w of the rod's block: Newton from the linear block's solution at theta_p /
+def _rod_first(mech, N) -> ca.Function:
+    """(q, spring) -> zeta of the rod's block from the linear block's solution at theta_p /
     START_STEPS (distribution._rod_start's map: the same offset, twist and tensions, and its
-    loads), with least-squares multipliers for a KKT block, then continued in theta_p as the
-    production's rod is where Newton loses a pose."""
+    loads): the first guess of its start, which Newton continues in theta_p (_continued_start) as
+    the production's rod is where Newton loses a pose."""
     lin_block, lin_start, _ = _general_block(mech, "linear")
     scale = ca.DM(general._scales(mech, N, "rod")[0])
     q, spr = ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
     q1 = ca.vertcat(q[0], q[1] / START_STEPS, q[2:])
     _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q1, spr])[0], q1, spr])
-    zeta0 = ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin, T.T) / scale
-    wk = _with_multipliers(balance_rows, zeta0, q1, spr, block.size1_in(0), nz, N)
-    rf = _newton(name, block)
-    for k in range(1, START_STEPS + 1):
-        wk = rf(wk, ca.vertcat(q[0], q[1] * k / START_STEPS, q[2:], spr))
-    return ca.Function(f"{name}_start", [q, spr], [wk])
+    return ca.Function("rod_first", [q, spr], [ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin, T.T)
+                                               / scale])
 
 
 def _continued_start(name: str, block: ca.Function, balance_rows: ca.Function, nz: int, N: int,
                      straight: ca.Function) -> ca.Function:
     """(q, spring) -> w: a block's start, Newton on its equations continued in theta_p in
-    START_STEPS steps from the straight spine's zeta straight(q, spring), with least-squares
-    multipliers of the balance rows (zeta, q, spring) for a KKT block (w longer than zeta)."""
+    START_STEPS steps from the first guess of zeta straight(q, spring) (the straight spine's; the
+    rod's, _rod_first), with least-squares multipliers of the balance rows (zeta, q, spring) for
+    a KKT block (w longer than zeta)."""
     qs, sp = ca.MX.sym("q", block.size1_in(1)), ca.MX.sym("spring", block.size1_in(2))
     rf = _newton(name, block)
     zs = straight(qs, sp)
@@ -294,15 +336,23 @@ def _planar_elastica_block(mech: Mechanism):
 
 
 def _layout_block(mech: Mechanism, model: str):
-    """(block, start, box) of a layout other than the paper's: the planar elastica's or the
-    general linear spine's or rod's."""
+    """(block, start, box) of a block built on general.py: the rod's on the paper's layout; on
+    the others the planar elastica's or the general linear spine's or rod's."""
+    if model == "rod" and mech.is_paper_layout:
+        return paper_rod_block(mech)
     return planar_elastica_block(mech) if model == "elastica" else general_block(mech, model)
+
+
+def uses_general_block(mech: Mechanism, model: str) -> bool:
+    """Whether the pose is general.py's (_layout_block: off the paper's layout, and the rod on it),
+    not the paper's closed form or collocated (18)."""
+    return not mech.is_paper_layout or model == "rod"
 
 
 def block_size(mech: Mechanism, model: str) -> int:
     """Unknowns of one pose's block in the NLP: none for the paper's closed form, the elastica's
     zeta, the general block's w."""
-    if not mech.is_paper_layout:
+    if uses_general_block(mech, model):
         return _layout_block(mech, model)[0].size1_in(0)
     return 0 if model == "linear" else mech.elastica_nodes + 6
 
@@ -314,7 +364,7 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     t0, a, b = v["t0"], v["base_radius"], v["platform_radius"]
     d, r = v["wire_diameter"], v["coil_radius"]
     q = ca.vertcat(ts, tp, t0, m, h, a, b)
-    if not mech.is_paper_layout:
+    if uses_general_block(mech, model):
         if model == "elastica":
             return _planar_elastica_state(mech, q, consts, d, r, w)
         return (_rod_state if model == "rod" else _general_state)(mech, q, consts, d, r, w)
@@ -357,7 +407,7 @@ def _rod_state(mech, q, consts, d, r, w) -> PoseState:
     lambda = 1 + F_tip . Q e_z / (K l0) in the coil gap."""
     K, l0, h0, beta0, C0 = consts
     t0 = q[2]
-    eqs, T, px, py, psi, F_tip, M_tip, states = general_block(mech, "rod")[0].call(
+    eqs, T, px, py, psi, F_tip, M_tip, states = _layout_block(mech, "rod")[0].call(
         [w, q, ca.vertcat(K, l0, beta0, C0)])
     p = ca.vertcat(px, py, t0)
     base, top = _layout_ends(mech, q, psi, p)
@@ -500,7 +550,7 @@ def cable_pair(mech: Mechanism, st: PoseState, pair, params):
 def init_block(mech: Mechanism, model: str, q, consts):
     """A block's start at the pose q (7) of the design (consts): none for the closed form."""
     K, l0, _, beta0, C0 = consts
-    if not mech.is_paper_layout:
+    if uses_general_block(mech, model):
         spr = ca.vertcat(K, l0, beta0) if model == "elastica" else ca.vertcat(K, l0, beta0, C0)
         return _layout_block(mech, model)[1].call([q, spr])[0]
     if model == "elastica":
@@ -510,6 +560,6 @@ def init_block(mech: Mechanism, model: str, q, consts):
 
 def block_box(mech: Mechanism, model: str) -> np.ndarray:
     """Bounds |w| <= box of one block (scaled units; inf where free)."""
-    if not mech.is_paper_layout:
+    if uses_general_block(mech, model):
         return _layout_block(mech, model)[2]
     return np.full(block_size(mech, model), np.inf)

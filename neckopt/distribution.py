@@ -440,8 +440,7 @@ def _planar_rod(mech: Mechanism):
     general rod's zeta at the pose q (any theta_s).
     """
     rm = build_general(mech, "rod")
-    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
-    scale = np.array([0.1 * L0, 0.1 * F0, F0, 0.1 * F0 * L0, F0 / L0, F0 / L0])
+    scale = planar_rod_scale(mech)
     zp = ca.MX.sym("zeta_p", 6)
     q6 = ca.MX.sym("q6", 6)
 
@@ -469,6 +468,17 @@ def _planar_rod(mech: Mechanism):
     qq = ca.MX.sym("q", 7)
     expand = ca.Function("planar_rod_expand", [zp, qq], [full(zp, qq)])
     return equations, start, expand
+
+
+def planar_rod_expand(mech: Mechanism) -> ca.Function:
+    """(zeta_p, q[7]) -> the general rod's zeta (scaled) of the paper's layout's planar rod."""
+    return _planar_rod(general.physics(mech))[2]
+
+
+def planar_rod_scale(mech: Mechanism) -> np.ndarray:
+    """z = scale * zeta_p of the paper's layout's planar rod (_planar_rod), in the config's F0, L0 = t0."""
+    F0, L0 = float(spring.compression_load(mech.spring, mech.t0)), mech.t0
+    return np.array([0.1 * L0, 0.1 * F0, F0, 0.1 * F0 * L0, F0 / L0, F0 / L0])
 
 
 @functools.lru_cache(maxsize=8)

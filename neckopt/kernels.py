@@ -540,6 +540,9 @@ def _inplane_outputs(key, spine: str) -> ca.Function:
     linear: q[9] = (theta_p, t0, m, h, a, b) and the SPRING numbers (key: gravity), one kernel for
     every spring; elastica: q[6] (key: the physics, whose spring its collocation is built with).
     """
+    if spine not in ("linear", "elastica"):
+        # Every other spine takes the general path (SPEC 5): here it would be solved as the elastica.
+        raise ValueError(f"kernels.inplane: the paper's in-plane path has no spine {spine!r}")
     if spine == "linear":
         linear_inplane = parametric_function("linear_inplane", key)
         q = ca.MX.sym("q", linear_inplane.n_in())

@@ -229,8 +229,8 @@ def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
 
 def test_other_spines_on_general_layouts_are_refused(mech):
     """The elastica (the planar graph form) where the planar distribution does not exist -- three
-    cables; on six it runs (tests/test_codesign_planar.py); the rod on three cables only
-    (tests/test_codesign_rod.py); an unknown spine everywhere."""
+    cables; on six it runs (tests/test_codesign_planar.py); the rod on three cables (and the
+    paper's layout, tests/test_codesign_rod.py) only; an unknown spine everywhere."""
     if mech.n_cables == 3:
         with pytest.raises(InputError, match="planar distribution, which does not exist"):
             codesign.codesign(mech, "minmax", "max", model="elastica")

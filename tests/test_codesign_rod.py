@@ -1,6 +1,7 @@
-"""Co-design with the rod on a layout other than the paper's (issue 14): the rod's pose blocks with
-the spring symbolic against the production rod and limits.py, exact derivatives, the optimum
-judged by the production rod and an independent search, and the paper's layout refused."""
+"""Co-design with the rod (issue 14), on three cables and on the paper's layout under its planar
+distribution: the rod's pose blocks with the spring symbolic against the production rod and
+limits.py, exact derivatives, the optimum judged by the production rod and an independent search,
+and what is not offered refused."""
 from __future__ import annotations
 
 import math
@@ -13,7 +14,7 @@ from conftest import (ROOT, bending_from_rows, design_x, neighbours, slot_jacobi
                       spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
-from neckopt.design import general_average_value, general_check_grid, general_kind
+from neckopt.design import _check_grid, general_average_value, general_check_grid, general_kind, quadrature
 
 #: Kept at the config's value where a test scales the design (free_length: t0 < l0 must hold).
 KEPT = ("active_coils", "free_length")
@@ -26,6 +27,11 @@ def tri():
 
 
 @pytest.fixture(scope="module")
+def paper():
+    return neckopt.load_config(ROOT / "configs" / "gao2012_codesign.yaml")
+
+
+@pytest.fixture(scope="module")
 def tri_rod_optimum(tri):
     """The min-average T_max co-design under the rod (the general quadrature's 32 x 8 nodes)."""
     res = codesign.codesign(tri, "average", "max", model="rod")
@@ -33,14 +39,29 @@ def tri_rod_optimum(tri):
     return res
 
 
+@pytest.fixture(scope="module")
+def paper_rod_optimum(paper):
+    """The prototype's min-average T_max co-design under the rod (the 16 x 16 quadrature)."""
+    res = codesign.codesign(paper, "average", "max", model="rod")
+    assert res.success, res.message
+    return res
+
+
+def _rod_block(mech):
+    return (codesign_pose.paper_rod_block(mech) if mech.is_paper_layout else codesign_pose.general_block(mech, "rod"))[0]
+
+
+@pytest.mark.parametrize("layout", ["tri", "paper"])
 @pytest.mark.parametrize("scale", [1.0, 0.8])
-def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
+def test_block__solved__is_the_production_rod_and_its_limits(request, layout, scale):
     """At the config's design and at a smaller one (radii, wire and coil radius x 0.8: another
-    spring by the formulas), each pose's rod block started from the linear block's solution
-    solves its equations; its tensions, offset, twist and tip wrench are the production rod's
-    (general.py's residual, the spring as numbers), and the margins its rows imply are
-    limits.margins' (the same Hermite points, refined between them): clearance to 3 um, stress and
-    coil gap (the rod's own local compression) to 1e-4 relative."""
+    spring by the formulas), each pose's rod block (three cables: the general rod's; the paper's
+    layout: its planar distribution's reduction) started from the linear solution solves its
+    equations; its tensions, offset, twist and tip wrench are the production rod's (general.py's
+    residual, the spring as numbers; on the paper's layout distribution._planar_rod's), and the
+    margins its rows imply are limits.margins' (the same Hermite points, refined between them):
+    clearance to 3 um, stress and coil gap (the rod's own local compression) to 1e-4 relative."""
+    tri = request.getfixturevalue(layout)
     sp_, x0 = design_x(tri, scale, kept=KEPT)
     node, slot, spine, glob, pairs, init = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
@@ -51,7 +72,7 @@ def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
     assert sols.success.all()
     marg = sols.margins
     F, M, p = limits.tip_wrench(sols)
-    block = codesign_pose.general_block(tri, "rod")[0]
+    block = _rod_block(tri)
     K, l0, h0, beta0, C0 = codesign.spring_constants(sp, values, False)
     n = at.n_cables
     S = tri.rod_nodes * limits.rod_substeps(tri.rod_nodes) + 1
@@ -80,41 +101,50 @@ def test_block__solved__is_the_production_rod_and_its_limits(tri, scale):
         assert gap.min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
 
 
-def test_constraint_jacobian_matches_finite_differences(tri):
+@pytest.mark.parametrize("layout, size, n_pairs", [("tri", 9 + 3, 3), ("paper", 6, 6)])
+def test_constraint_jacobian_matches_finite_differences(request, layout, size, n_pairs):
     """Every row's derivatives in the design x and the rod block w by central differences (the
     block perturbed off its solution: any point will do)."""
-    sp_, x0 = design_x(tri, 1.02, kept=KEPT)
-    fns = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
+    mech = request.getfixturevalue(layout)
+    sp_, x0 = design_x(mech, 1.02, kept=KEPT)
+    fns = codesign._slot_functions(mech, sp_, "minmax", "max", "rod")
     q = np.array([0.9, math.radians(17), 1.0])
-    qc = np.r_[q, np.eye(3)[1], 0.3, 0.7]
+    qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
     w0 = np.array(fns[5](x0, q)).ravel() * 1.01
-    assert len(w0) == codesign_pose.block_size(tri, "rod") == 9 + 3
+    assert len(w0) == codesign_pose.block_size(mech, "rod") == size
     slot_jacobians_match_differences(fns, x0, w0, q, qc)
 
 
-def _judged(mech, values):
-    """An independent evaluation by the production rod: the general check grid solved, the limits
-    by limits.margins, the pose-free limits by hand, the average T_max by Newton at the general
-    quadrature's nodes (design.general_average_value). Returns (value, feasible)."""
+def _judged(mech, values, measure="max"):
+    """An independent evaluation by the production rod: the check grid solved (the general one;
+    design.py's on the paper's layout), the limits by limits.margins, the pose-free limits by
+    hand, the average by the production rod at the quadrature's nodes (the general one by Newton,
+    design.general_average_value; the paper's 16 x 16 Gauss-Legendre by statics.solve_poses).
+    Returns (value, feasible)."""
     at = codesign.mechanism_of(mech, values, True)
     sp = at.spring
-    s = statics.solve_poses(at, *general_check_grid(at), model="rod")
+    s = statics.solve_poses(at, *(_check_grid(at) if at.is_paper_layout else general_check_grid(at)), model="rod")
     F2 = sp.rate * (sp.free_length - at.t0)
     index = 2 * sp.coil_radius / sp.wire_diameter
     ok = (s.success.all() and s.feasible.all() and F2 >= mech.min_compression * (1 - 1e-9)
           and 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) >= mech.limits.buckling_margin * F2
           and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
+    if at.is_paper_layout:
+        qs, qp, weights = quadrature(at, 16, 16)
+        T = statics.solve_poses(at, qs, qp, model="rod").tensions
+        return float((T.max(axis=1) if measure == "max" else T.sum(axis=1)) @ weights), bool(ok)
     kind = general_kind(at, "rod", None)[1]
-    return float(general_average_value(at, "max", "rod", kind, [at.base_radius], [at.platform_radius])[0]), bool(ok)
+    return float(general_average_value(at, measure, "rod", kind, [at.base_radius], [at.platform_radius])[0]), bool(ok)
 
 
-def test_three_cable_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_better(
-        tri, tri_rod_optimum):
-    """Three cables, spring and anchors free, the min-average T_max under the rod: the optimum
-    meets every limit on the check grid, its value is the production rod's quadrature at its
-    design (1e-9), the linear co-design's design judged by the rod is no better, and random
-    feasible neighbours (within the bounds) are no better."""
-    res = tri_rod_optimum
+@pytest.mark.parametrize("layout", ["tri", "paper"])
+def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_better(request, layout):
+    """Spring and anchors free, the min-average T_max under the rod (three cables; the paper's
+    layout under its planar distribution): the optimum meets every limit on the check grid, its
+    value is the production rod's quadrature at its design (1e-9), the linear co-design's design
+    judged by the rod is no better, and random feasible neighbours (within the bounds) are no
+    better."""
+    tri, res = request.getfixturevalue(layout), request.getfixturevalue(f"{layout}_rod_optimum")
     assert res.model == "rod" and res.objective == "average"
     value, ok = _judged(tri, res.variables)
     assert ok and value == pytest.approx(res.value, rel=1e-9)
@@ -132,16 +162,45 @@ def test_three_cable_rod_codesign__judged_by_the_production_rod__no_feasible_nei
     assert tried >= 3
 
 
-def test_rod_on_the_paper_layout__and_its_min_max__are_refused(tri):
-    """The paper's layout runs under the planar distribution, whose rod block with the spring
-    symbolic is not built; the rod's min-max did not converge (codesign.ROD_MINMAX): one line
-    before any computation, by the API and the CLI's check."""
-    paper = neckopt.load_config(ROOT / "configs" / "gao2012_codesign.yaml")
-    with pytest.raises(InputError, match="model 'rod' on the paper's layout.*not built"):
-        codesign.codesign(paper, "average", "max", model="rod")
-    with pytest.raises(InputError, match="not built"):
-        api.codesign_check(paper, "rod", None)
+def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(paper):
+    """Under the rod, bending relieves the spring's compression (its ends held t0 apart, its arc
+    longer), so at the prototype's co-design the worst pose is the straight spring, where the
+    cables' axial components carry F2 - m g: T_max >= (F2 - m g) / N >= (min_compression - m g) / N
+    for every design the co-design may choose (a lower bound by hand). The rod's min-max T_max
+    meets it to 1e-9 (so no design does better), it is the production rod's T_max at the straight
+    pose at its design (whose F2 is K (l0 - t0)), no check pose and no local search finds more
+    (1e-7), and every limit holds on the check grid."""
+    res = codesign.codesign(paper, "minmax", "max", model="rod")
+    assert res.success, res.message
+    assert codesign.STRAIGHT in res.active_poses
+    m, _ = paper.payload.nominal
+    bound = (paper.min_compression - m * paper.gravity) / paper.n_cables
+    assert res.value == pytest.approx(bound, rel=1e-9)
+    at = codesign.mechanism_of(paper, res.variables, True)
+    straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")
+    assert straight.success.all()
+    np.testing.assert_allclose(straight.F2, at.spring.rate * (at.spring.free_length - at.t0), rtol=1e-9)
+    assert straight.tensions.max() == pytest.approx(res.value, rel=1e-9)
+    s = statics.solve_poses(at, *_check_grid(at), model="rod")
+    assert s.success.all() and s.feasible.all()
+    assert np.nanmax(s.tensions) <= res.value * (1 + 1e-7)
+    assert res.grid_value == pytest.approx(np.nanmax(s.tensions), rel=1e-9)
+    assert bound <= res.continuous_value <= res.value * (1 + 1e-7)
+
+
+def test_rod_min_max_on_three_cables__and_on_redundant_layouts_other_than_the_paper_s__refused(tri, paper):
+    """The rod's min-max on three cables did not converge where it was tried (codesign.ROD_MINMAX);
+    on more than three cables off the paper's layout its blocks are a KKT system through the
+    integration (codesign.ROD_KKT): one line before any computation, by the API and the CLI's check."""
+    hex60 = neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml")
+    with pytest.raises(InputError, match="model 'rod' on hex60_codesign .6 cables.: not offered"):
+        codesign.codesign(hex60, "average", "max", model="rod")
+    with pytest.raises(InputError, match="not offered"):
+        api.codesign_check(hex60, "rod", None)
     for measure in ("max", "sum"):
-        with pytest.raises(InputError, match="'minmax' with model 'rod': not offered.*use objective 'average'"):
+        with pytest.raises(InputError, match="'minmax' with model 'rod' on tri120_codesign .3 cables.: not offered.*"
+                                             "use objective 'average'"):
             codesign.codesign(tri, "minmax", measure, model="rod")
-    api.codesign_check(tri, "rod", None, "average", "sum")
+    for mech in (tri, paper):
+        api.codesign_check(mech, "rod", None, "average", "sum")
+    api.codesign_check(paper, "rod", None, "minmax", "max")
