@@ -22,8 +22,9 @@ the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or
 where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
 least sum T^2's KKT system), or the rod on three cables (its unknowns held to the balance and
 the RK4 tip conditions, the min-average only) -- the design quadrature and check grid design.py's
-general ones, over one period of the layout. The rod's min-average also runs on the paper's
-layout, each pose a block of its planar distribution's reduction (codesign_pose.paper_rod_block). The poses' physics is
+general ones, over one period of the layout. The rod also runs on the paper's layout (its
+min-average and min-max), each pose a block of its planar distribution's reduction
+(codesign_pose.paper_rod_block). The poses' physics is
 codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
 the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
@@ -432,11 +433,12 @@ def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
     """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
     except under min-norm on a redundant layout, whose blocks hold the least-norm tensions without
     their limits (codesign_pose), the production's wherever those are within the limits (the
-    planar elastica's least sum T^2 is the production's as it is) -- and, off the paper's layout
-    and with the rod, design.py's Newton tensions and blocks there (the worst-pose search's start;
-    None for the paper's closed form and elastica)."""
+    planar elastica's least sum T^2 is the production's as it is) -- and off the paper's layout
+    design.py's Newton tensions and blocks there (the worst-pose search's start; None on the
+    paper's layout, whose rod blocks hold the production's planar tensions: _continuous_worst
+    solves Newton's where the search needs them)."""
     from .design import general_kind, general_tensions
-    if not uses_general_block(at, model):
+    if at.is_paper_layout:
         return sols.tensions, None
     kind = general_kind(at, model, None)[1]
     T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [at.base_radius], [at.platform_radius])
@@ -494,13 +496,17 @@ def _lost_pose(sols, active) -> str:
 def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
     production worst-pose search (design._continuous_max, the paper's closed form and elastica; else
-    _general_worst, as design.py's rod on the paper's layout, from held_tensions' Newton tensions
-    and blocks) at the designed mechanism `at`."""
-    from .design import _cell, _continuous_max, _general_worst, general_kind
+    design._general_worst, within a cell of design.py's general check grid, from held_tensions'
+    Newton tensions and blocks, solved here for the rod on the paper's layout) at the designed
+    mechanism `at`."""
+    from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions
     if uses_general_block(at, model):
         a, b = at.base_radius, at.platform_radius
-        return _general_worst(at, measure, model, general_kind(at, model, None)[1], a, b, sols.theta_s,
-                              sols.theta_p, *newton, _cell(at))
+        kind = general_kind(at, model, None)[1]
+        if newton is None:           # the rod on the paper's layout (held_tensions)
+            T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [a], [b])
+            newton = (T[0], W)
+        return _general_worst(at, measure, model, kind, a, b, sols.theta_s, sols.theta_p, *newton, _cell(at))
     return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
                            sols.theta_p, sols.tensions)
 
@@ -664,8 +670,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
         iterations and seconds the result includes, not its rounds), or "rod" (each pose a block
         of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
-        three cables, and the paper's layout under its planar distribution; the min-average;
-        started likewise).
+        the min-average on three cables and on the paper's layout under its planar
+        distribution, the min-max on the paper's; started likewise).
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
     (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's

@@ -550,7 +550,11 @@ def minmax_objective(mech, measure, model, a, b) -> float:
 
 
 def scan(mech, objective, measure, model="linear", n=11):
-    """g(a, b) on an n x n grid of the design box: (A, B, G)."""
+    """g(a, b) on an n x n grid of the design box: (A, B, G) (the paper's path: linear, elastica)."""
+    if model not in ("linear", "elastica"):
+        from .config import InputError
+        raise InputError(f"model {model!r}: the scan maps the paper's path (linear, elastica); the {model}'s designs "
+                         "take the general one (design.design)")
     A, B = np.meshgrid(np.linspace(*mech.base_radius_bounds, n), np.linspace(*mech.platform_radius_bounds, n),
                        indexing="ij")
     if objective == "average":
