@@ -283,14 +283,14 @@ def _rod_first(mech, N) -> ca.Function:
 
 
 def _continued_start(name: str, block: ca.Function, balance_rows: ca.Function, nz: int, N: int,
-                     straight: ca.Function) -> ca.Function:
+                     first: ca.Function) -> ca.Function:
     """(q, spring) -> w: a block's start, Newton on its equations continued in theta_p in
-    START_STEPS steps from the first guess of zeta straight(q, spring) (the straight spine's; the
+    START_STEPS steps from the first guess of zeta first(q, spring) (the straight spine's; the
     rod's, _rod_first), with least-squares multipliers of the balance rows (zeta, q, spring) for
     a KKT block (w longer than zeta)."""
     qs, sp = ca.MX.sym("q", block.size1_in(1)), ca.MX.sym("spring", block.size1_in(2))
     rf = _newton(name, block)
-    zs = straight(qs, sp)
+    zs = first(qs, sp)
     wk = _with_multipliers(balance_rows, zs, qs, sp, block.size1_in(0), nz, N)
     for k in range(1, START_STEPS + 1):
         wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
