@@ -58,11 +58,11 @@ import numpy as np
 
 from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
-                            init_block, pairs, state, uses_general_block)
+                            init_block, pairs, state)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
-from .statics import BRANCH_TOL
+from .statics import BRANCH_TOL, uses_general
 
 VARIABLES = ("base_radius", "platform_radius") + SPRING_VARIABLES
 #: Each variable over its scale is of order one in the NLP.
@@ -500,7 +500,7 @@ def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> 
     Newton tensions and blocks, solved here for the rod on the paper's layout) at the designed
     mechanism `at`."""
     from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions
-    if uses_general_block(at, model):
+    if uses_general(at, model, None):
         a, b = at.base_radius, at.platform_radius
         kind = general_kind(at, model, None)[1]
         if newton is None:           # the rod on the paper's layout (held_tensions)

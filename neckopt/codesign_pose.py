@@ -46,6 +46,7 @@ import numpy as np
 
 from . import distribution, general, geometry, limits, model as model_mod, rod, spring as spring_model
 from .config import Mechanism
+from .statics import uses_general
 
 #: Points of the centreline per pose at which the NLP imposes the spine's limits.
 SAMPLES = 64
@@ -213,9 +214,7 @@ def _paper_rod_block(mech: Mechanism):
     w, q, spr = ca.MX.sym("w", 6), ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
     g, outs = _balance(mech, layout, "rod", distribution.planar_rod_expand(mech)(w, q) * ca.DM(scale_g), q, spr,
                        F0, L0)
-    cs, ss = ca.cos(q[0]), ca.sin(q[0])
-    eqs = ca.vertcat(*(ca.vertcat(cs * g[k] + ss * g[k + 1], g[k + 2], -ss * g[k + 3] + cs * g[k + 4])
-                       for k in (0, 6)))
+    eqs = ca.vertcat(*distribution.in_plane_rows(g, ca.cos(q[0]), ca.sin(q[0]), "rod"))
     name = "codesign_paper_rod"
     block = ca.Function(name, [w, q, spr], [eqs, *outs])
     K, l0, beta0 = spr[0], spr[1], spr[2]
@@ -343,16 +342,10 @@ def _layout_block(mech: Mechanism, model: str):
     return planar_elastica_block(mech) if model == "elastica" else general_block(mech, model)
 
 
-def uses_general_block(mech: Mechanism, model: str) -> bool:
-    """Whether the pose is general.py's (_layout_block: off the paper's layout, and the rod on it),
-    not the paper's closed form or collocated (18)."""
-    return not mech.is_paper_layout or model == "rod"
-
-
 def block_size(mech: Mechanism, model: str) -> int:
     """Unknowns of one pose's block in the NLP: none for the paper's closed form, the elastica's
     zeta, the general block's w."""
-    if uses_general_block(mech, model):
+    if uses_general(mech, model, None):
         return _layout_block(mech, model)[0].size1_in(0)
     return 0 if model == "linear" else mech.elastica_nodes + 6
 
@@ -364,7 +357,7 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     t0, a, b = v["t0"], v["base_radius"], v["platform_radius"]
     d, r = v["wire_diameter"], v["coil_radius"]
     q = ca.vertcat(ts, tp, t0, m, h, a, b)
-    if uses_general_block(mech, model):
+    if uses_general(mech, model, None):
         if model == "elastica":
             return _planar_elastica_state(mech, q, consts, d, r, w)
         return (_rod_state if model == "rod" else _general_state)(mech, q, consts, d, r, w)
@@ -550,7 +543,7 @@ def cable_pair(mech: Mechanism, st: PoseState, pair, params):
 def init_block(mech: Mechanism, model: str, q, consts):
     """A block's start at the pose q (7) of the design (consts): none for the closed form."""
     K, l0, _, beta0, C0 = consts
-    if uses_general_block(mech, model):
+    if uses_general(mech, model, None):
         spr = ca.vertcat(K, l0, beta0) if model == "elastica" else ca.vertcat(K, l0, beta0, C0)
         return _layout_block(mech, model)[1].call([q, spr])[0]
     if model == "elastica":
@@ -560,6 +553,6 @@ def init_block(mech: Mechanism, model: str, q, consts):
 
 def block_box(mech: Mechanism, model: str) -> np.ndarray:
     """Bounds |w| <= box of one block (scaled units; inf where free)."""
-    if uses_general_block(mech, model):
+    if uses_general(mech, model, None):
         return _layout_block(mech, model)[2]
     return np.full(block_size(mech, model), np.inf)

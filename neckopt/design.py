@@ -35,6 +35,7 @@ import numpy as np
 from . import certify, formulation, kernels
 from . import distribution as dist
 from .config import MEASURES, OBJECTIVES, Limits, Mechanism
+from .model import PAPER_SPINES
 from .problem import nlp_solver, solver_iterations, solver_status
 from .statics import CODE, solve_keys
 PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
@@ -551,10 +552,10 @@ def minmax_objective(mech, measure, model, a, b) -> float:
 
 def scan(mech, objective, measure, model="linear", n=11):
     """g(a, b) on an n x n grid of the design box: (A, B, G) (the paper's path: linear, elastica)."""
-    if model not in ("linear", "elastica"):
+    if model not in PAPER_SPINES:
         from .config import InputError
-        raise InputError(f"model {model!r}: the scan maps the paper's path (linear, elastica); the {model}'s designs "
-                         "take the general one (design.design)")
+        raise InputError(f"model {model!r}: the scan maps the paper's path ({', '.join(PAPER_SPINES)}); the "
+                         f"{model}'s designs take the general one (design.design)")
     A, B = np.meshgrid(np.linspace(*mech.base_radius_bounds, n), np.linspace(*mech.platform_radius_bounds, n),
                        indexing="ij")
     if objective == "average":

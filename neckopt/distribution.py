@@ -607,10 +607,7 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
         full = ca.vertcat(s0 * cs, s0 * ss, 0, F1 * cs, F1 * ss, F2, -M * ss, M * cs, 0, T)
     full = full / ca.DM(gm.scale)
     g = gm.residual(full, q)
-    # The in-plane components: along e_s, along e_z, about omega (and the rod's tip likewise).
-    rows = [cs * g[0] + ss * g[1], g[2], -ss * g[3] + cs * g[4]]
-    if spine == "rod":
-        rows += [cs * g[6] + ss * g[7], g[8], -ss * g[9] + cs * g[10]]
+    rows = in_plane_rows(g, cs, ss, spine)
     R = general.platform_rotation(q[0], q[1], 0)
     _, lengths, _ = general.cables(gm.layout, R, ca.vertcat(s0 * cs, s0 * ss, q[2]), q[5], q[6])
     g_p = ca.vertcat(*rows, _odd_rows(mech, T.T, lengths, q[0]))
@@ -625,6 +622,16 @@ def _planar_system(mech: Mechanism, spine: str) -> PlanarSystem:
     start = ca.Function(f"planar_{spine}_start", [q], [reduce(gm.start(q), q)])
     return PlanarSystem(spine, N, nz, int(g_p.numel()), slice(len(lead), nz), residual, start, expand, reduce,
                         scale)
+
+
+def in_plane_rows(g, cs, ss, spine: str) -> list:
+    """The in-plane components of general.py's residual g in the bending plane of theta_s (cs,
+    ss its cosine and sine): along e_s, along e_z, about the bending axis omega (and the rod's
+    tip conditions likewise)."""
+    rows = [cs * g[0] + ss * g[1], g[2], -ss * g[3] + cs * g[4]]
+    if spine == "rod":
+        rows += [cs * g[6] + ss * g[7], g[8], -ss * g[9] + cs * g[10]]
+    return rows
 
 
 def _odd_rows(mech: Mechanism, T, lengths, theta_s):

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .config import Mechanism
-from .model import SPRING, build_elastica, build_model, parametric_function, spring_values
+from .model import SPRING, build_elastica, check_paper_spine, build_model, parametric_function, spring_values
 
 
 @dataclass(frozen=True)
@@ -64,9 +64,7 @@ def tensions(mech: Mechanism, spine: str, ts, tp, m, h, a, b, group_of: np.ndarr
     SPRING numbers (model.py) as the caller's symbols, so one NLP serves every spring (mech.spring
     is then not read); default: mech's spring, as constants.
     """
-    if spine not in ("linear", "elastica"):
-        # Every other spine takes the general path (SPEC 5): here it would be solved as the elastica.
-        raise ValueError(f"formulation.tensions: the paper's in-plane path has no spine {spine!r}")
+    check_paper_spine(spine, "formulation.tensions")
     if spring is not None and t0 is None:
         raise ValueError("formulation.tensions: a parametric spring needs its t0 too (shared() blanks mech.t0)")
     t0 = mech.t0 if t0 is None else t0

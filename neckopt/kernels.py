@@ -35,7 +35,7 @@ import numpy as np
 from . import cache, geometry, spring
 from .cache import jit_enabled  # noqa: F401  (re-exported: bench reports it)
 from .config import Limits, Mechanism, Payload
-from .model import INPLANE, SPRING, _balance, build_elastica, parametric_function, spring_values
+from .model import INPLANE, SPRING, _balance, build_elastica, check_paper_spine, parametric_function, spring_values
 
 #: Keys (distinct theta_p, t0, m, h) per call of the in-plane map in the VM; batches are padded to it.
 CHUNK = 20
@@ -540,9 +540,7 @@ def _inplane_outputs(key, spine: str) -> ca.Function:
     linear: q[9] = (theta_p, t0, m, h, a, b) and the SPRING numbers (key: gravity), one kernel for
     every spring; elastica: q[6] (key: the physics, whose spring its collocation is built with).
     """
-    if spine not in ("linear", "elastica"):
-        # Every other spine takes the general path (SPEC 5): here it would be solved as the elastica.
-        raise ValueError(f"kernels.inplane: the paper's in-plane path has no spine {spine!r}")
+    check_paper_spine(spine, "kernels.inplane")
     if spine == "linear":
         linear_inplane = parametric_function("linear_inplane", key)
         q = ca.MX.sym("q", linear_inplane.n_in())

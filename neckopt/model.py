@@ -21,6 +21,15 @@ from .config import Mechanism
 
 POSE = ("theta_s", "theta_p", "t0", "m", "h", "a", "b")
 INPLANE = ("theta_p", "t0", "m", "h", "a", "b")
+#: The spines of the paper's in-plane path (SPEC 2): every other takes the general one (SPEC 5).
+PAPER_SPINES = ("linear", "elastica")
+
+
+def check_paper_spine(spine: str, where: str) -> None:
+    """ValueError unless `spine` is one of PAPER_SPINES: the in-plane path solves any other as
+    the elastica."""
+    if spine not in PAPER_SPINES:
+        raise ValueError(f"{where}: the paper's in-plane path has no spine {spine!r}")
 
 
 def _balance(theta_s, theta_p, t0, m, h, a, b, s0, F1, M, Tprime, gravity, F2):
