@@ -21,11 +21,12 @@ distribution; on any other layout the general linear spine of SPEC 5, each pose 
 the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or the elastica
 where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
 least sum T^2's KKT system), or the rod on three cables (its unknowns held to the balance and
-the RK4 tip conditions, the min-average only) -- the design quadrature and check grid design.py's
-general ones, over one period of the layout. The rod also runs on the paper's layout (its
-min-average and min-max), each pose a block of its planar distribution's reduction
-(codesign_pose.paper_rod_block). The poses' physics is
-codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
+the RK4 tip conditions) -- the design quadrature and check grid design.py's general ones, over
+one period of the layout. The rod also runs on the paper's layout, each pose a block of its
+planar distribution's reduction (codesign_pose.paper_rod_block). On the paper's layout the
+elastica's and the rod's blocks do not depend on theta_s: the min-average holds one per theta_p
+of its quadrature (codesign_pose.shared_blocks). The rod's min-max runs in two stages
+(LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
 set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
 the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
 curve between them); the Wahl-corrected stress and the gap between coils on both sides of the
@@ -58,7 +59,7 @@ import numpy as np
 
 from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
-                            init_block, pairs, state)
+                            init_block, pairs, pose_q, shared_blocks, state, tensions)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
@@ -101,10 +102,14 @@ ROD_KKT = ("not offered: its blocks are the min-norm's KKT system through the ro
 #: of the exchange's 2nd round ran to 500 iterations through restoration phases at tri120 and the
 #: prototype, where the rod's worst pose moves from the largest bend to a small one).
 _ROD_MINMAX = {"ipopt.mu_strategy": "adaptive"}
-#: Why the rod's min-max is not offered on three cables (it is on the paper's layout).
-ROD_MINMAX = ("not offered: at configs/tri120_codesign.yaml (T_max) IPOPT reached the straight pose's bound, "
-              "(min_compression - m g) / 3, within ~130 iterations of the first round and then wandered along the "
-              "flat set of designs that attain it (only the tie-break tells them apart) to its 500 iterations")
+#: The rod's min-max: the weights (objective, wire volume) of its two stages. Its optimum set is
+#: flat -- the straight pose's bound (min_compression - m g) / N is set by F2 and a = b alone, and
+#: many springs attain it -- and with the tie-break's 1e-6 N as the only curvature along it IPOPT
+#: wandered (tri120: the bound by ~130 iterations, then its 500). So the exchange settles T_max
+#: without the tie-break, then runs on with the least wire volume as the objective and the level
+#: capped at that value + TIE_BREAK (the tie-break's own allowance), each stage's design checked;
+#: the level keeps a small weight there, so that it stays the largest held tension (the value).
+LEXICOGRAPHIC = ((1.0, 0.0), (1e-3, 1.0))
 #: The straight spine (theta_s, theta_p), held by the rod's min-max from its first round: bending
 #: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
 #: straight one, which the check grid (theta_p > 0) leaves out.
@@ -219,12 +224,13 @@ def _design_expressions(mech: Mechanism, sp_: Space, x):
 def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, model: str = "linear"):
     """SX Functions (MX for the rod) of one pose, mapped over the NLP's poses, each with the
     pose's block w (the elastica's, the general layout's or the rod's unknowns,
-    codesign_pose.state; empty for the paper's linear closed form) as last input and its equations
-    (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term,
-    rows <= 0: T_max's epigraph, the elastica's physical branch); `slot` (x, q = (theta_s,
-    theta_p, on), z, w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the
-    equilibrium (the elastica's branch); `spine` (x, q, w) -> rows >= 0: the
-    spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t),
+    codesign_pose.state; empty for the paper's linear closed form) as last input and, but for
+    `node`, its equations (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u,
+    w) -> (objective term, rows <= 0: T_max's epigraph), from the tensions alone; `block` (x, q,
+    w) -> (rows <= 0: the elastica's physical branch, equations): an objective node's block (one
+    per theta_p where codesign_pose.shared_blocks); `slot` (x, q = (theta_s, theta_p, on), z,
+    w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium (the
+    elastica's branch); `spine` (x, q, w) -> rows >= 0: the spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t),
     w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
     `init` (x, q) -> w: a block's start (the linear solution and profile; Newton for the general
     block)."""
@@ -246,10 +252,10 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     # (statics.on_branch; the closed form's root is on it by construction): as rows <= 0.
     branch = (-(st.s0 / v["t0"] + BRANCH_TOL)) if model == "elastica" else Sym(0, 1)
     measure_T = ca.sum2(T) if measure == "sum" else None
-    if measure == "sum":
-        node = ca.Function("node", [x, q, u, w], [q[2] * measure_T, branch, eqs])
-    else:
-        node = ca.Function("node", [x, q, u, w], [q[2] * u, ca.vertcat((T.T - u) / 10.0, branch), eqs])
+    T_node = tensions(mech, model, v, consts, q[0], q[1], w)
+    node = ca.Function("node", [x, q, u, w], [q[2] * ca.sum2(T_node), Sym(0, 1)] if measure == "sum" else
+                       [q[2] * u, (T_node.T - u) / 10.0])
+    block = ca.Function("block", [x, q, w], [branch, eqs])
     z = Sym.sym("z")
     upper = [((measure_T - z) if measure == "sum" else (T.T - z)) / 10.0] if objective == "minmax" else []
     if lim.tension_max is not None:
@@ -275,33 +281,37 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     # The start in MX: the general block's is a Newton rootfinder.
     xm, qm = ca.MX.sym("x", nv), ca.MX.sym("q", 3)
     vm, consts_m = _design_expressions(mech, sp_, xm)
-    m, h = mech.payload.nominal
-    q7 = ca.vertcat(qm[0], qm[1], vm["t0"], m, h, vm["base_radius"], vm["platform_radius"])
-    init = ca.Function("init", [xm, qm], [init_block(mech, model, q7, consts_m)])
-    return node, slot, spine, glob, pair_rows, init
+    init = ca.Function("init", [xm, qm], [init_block(mech, model, pose_q(mech, vm, qm[0], qm[1]), consts_m)])
+    return node, block, slot, spine, glob, pair_rows, init
 
 
 @functools.lru_cache(maxsize=8)
 def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: int, n_con: int,
-             n_spine: int, n_cable: int, model: str = "linear") -> _Problem:
+             n_spine: int, n_cable: int, model: str = "linear", share: tuple | None = None) -> _Problem:
     """The co-design NLP. x = (scaled free variables, levels, blocks): z (min-max) or u_k >= T_ik
     per objective node (average of T_max), then each pose's block (the elastica's unknowns, held
-    to its equations; none on the linear spine), slot by slot in the order of p. p = (theta_s,
+    to its equations; none on the linear spine), slot by slot in the order of p -- the objective
+    nodes' by `share` (node k's block is column share[k]; None: a block per node). p = (theta_s,
     theta_p, weight) of the n_obj objective nodes, then (theta_s, theta_p, on) of the n_con
     constraint slots, where the tension limits and (min-max) the epigraph hold, then of the n_spine
     slots where the spine's limits hold at every point (a row per point makes them costly: they
     hold only where the check grid finds a spine limit at its worst), then (theta_s, theta_p, on,
-    pair[6], s, t) of the n_cable slots of the cable-cable distance; a slot with on = 0 is
-    switched off (its block still solves its pose)."""
-    node, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
+    pair[6], s, t) of the n_cable slots of the cable-cable distance, then the weights c of the
+    objective and of the wire volume; a slot with on = 0 is switched off (its block still solves
+    its pose)."""
+    node, block, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
     nw = block_size(mech, model)
+    share = tuple(range(n_obj)) if share is None else share
+    n_blk = len(set(share))
+    lead = [share.index(j) for j in range(n_blk)]
     x = ca.MX.sym("x", len(sp_.free))
     n_pose = 3 * (n_obj + n_con + n_spine)
     n_qc = pair_rows.size1_in(1)
     P = ca.MX.sym("p", n_pose + n_qc * n_cable)
+    c = ca.MX.sym("c", 2)               # the objective's and the wire volume's weights (_codesign)
     n_levels = 1 if objective == "minmax" else (n_obj if measure == "max" else 0)
     z = ca.MX.sym("z", n_levels)
-    W = [ca.MX.sym(f"w{i}", nw, k) for i, k in enumerate((n_obj, n_con, n_spine, n_cable))]
+    W = [ca.MX.sym(f"w{i}", nw, k) for i, k in enumerate((n_blk, n_con, n_spine, n_cable))]
     g, lbg, ubg, switched = [], [], [], []
 
     def add(expr, lo, hi, family=None):
@@ -316,10 +326,14 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     else:
         qo = ca.reshape(P[:3 * n_obj], n_obj, 3).T
         uo = z.T if measure == "max" else ca.MX.zeros(1, n_obj)
-        terms, rows, eqs = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo, W[0])
+        own = share == tuple(range(n_obj))
+        terms, rows = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo, W[0] if own else W[0][:, list(share)])
         f = ca.sum2(terms)
-        if rows.numel():                # the epigraph of T_max, the elastica's branch
+        if rows.numel():                # the epigraph of T_max
             add(rows, -np.inf, 0.0)
+        branch, eqs = block.map(n_blk)(ca.repmat(x, 1, n_blk), qo[:, lead], W[0])
+        if branch.numel():              # the elastica's branch
+            add(branch, -np.inf, 0.0)
         add(eqs, 0.0, 0.0)
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T
     qsp = ca.reshape(P[3 * (n_obj + n_con):n_pose], n_spine, 3).T
@@ -341,13 +355,14 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     add(glob(x), np.array([0.0, lo_c, 1e-3, 0.0]), np.array([np.inf, hi_c, 1.0, np.inf]))
     X = ca.vertcat(x, z, *(ca.vec(Wi) for Wi in W))
     # Ties (the tensions depend on the spring only through F2 and beta: a family of springs is
-    # equally good) are broken by the least spring wire volume, weighted so as to move the
-    # objective by at most ~TIE_BREAK N: a unique optimum, which IPOPT finds far more reliably.
+    # equally good) are broken by the least spring wire volume, weighted (c = (1, TIE_BREAK)) so
+    # as to move the objective by at most ~TIE_BREAK N: a unique optimum, which IPOPT finds far
+    # more reliably; the rod's min-max changes c between its stages (LEXICOGRAPHIC).
     v, _ = _design_expressions(mech, sp_, x)
-    f = f + TIE_BREAK * _wire_volume(v) / _wire_volume(start_values(mech))
-    nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
+    f = c[0] * f + c[1] * _wire_volume(v) / _wire_volume(start_values(mech))
+    nlp = {"x": X, "p": ca.vertcat(P, c), "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
-            + ("" if model == "linear" else f"_{model}"))
+            + ("" if model == "linear" else f"_{model}") + ("" if n_blk == n_obj else f"_shared{n_blk}"))
     opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL),
             # The rod's Hessian stays a graph of its step's calls: expanded, each slot would inline
             # the RK4 integration's second derivatives (codesign_pose).
@@ -622,9 +637,8 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
     layout and on the others where planar exists (general.planar_exists), its min-average of
-    T_max with more than four cables excepted (AVERAGE_KKT); the rod's min-average on three
-    cables and on the paper's layout under its planar distribution (ROD_KKT), its min-max on the
-    paper's layout (ROD_MINMAX)."""
+    T_max with more than four cables excepted (AVERAGE_KKT); the rod on three cables and on the
+    paper's layout under its planar distribution (ROD_KKT)."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
@@ -646,9 +660,6 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     if model == "rod" and mech.n_cables > 3 and not mech.is_paper_layout:
         raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
                          "on three cables and on the paper's layout (square blocks); use model 'linear'")
-    if model == "rod" and objective == "minmax" and not mech.is_paper_layout:
-        raise InputError(f"objective 'minmax' with model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_MINMAX}; "
-                         "use objective 'average', or model 'linear'; the rod's min-max runs on the paper's layout")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
@@ -670,8 +681,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
         iterations and seconds the result includes, not its rounds), or "rod" (each pose a block
         of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
-        the min-average on three cables and on the paper's layout under its planar
-        distribution, the min-max on the paper's; started likewise).
+        on three cables and on the paper's layout under its planar distribution; started
+        likewise; its min-max in two stages, LEXICOGRAPHIC).
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
     (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
@@ -729,20 +740,28 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         qs = qp = weights = np.zeros(0)
     else:
         qs, qp, weights = nodes(mech, measure)
+    # A block per objective node, or per theta_p where the blocks do not depend on theta_s.
+    _, lead, share = np.unique(qp if shared_blocks(mech, model) else np.arange(len(qp)), return_index=True,
+                               return_inverse=True)
     n_cable = CABLE_SLOTS if mech.limits.cable_diameter else 0
     n_pairs = len(pairs(mech.n_cables))
     box = block_box(mech, model)
-    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model)
+    prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model,
+                    tuple(int(j) for j in share))
     rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
-    blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[5], block_size(mech, model),
-                     (len(qs), CAPACITY, SPINE_SLOTS, n_cable), box)
+    blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[6], block_size(mech, model),
+                     (len(lead), CAPACITY, SPINE_SLOTS, n_cable), box)
     x = np.concatenate([x0, levels])
     value = grid_value = continuous_value = math.nan
     scale = np.array([SCALE[n] for n in sp_.free])
     values = sp_.values(x0 * scale)
     spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure, model)[1], [])
     lam, seen = None, -math.inf
+    # The rod's min-max in two stages (LEXICOGRAPHIC): its T_max, then the least wire volume with
+    # the level capped at that value + TIE_BREAK; elsewhere the tie-break rides along.
+    stages = list(LEXICOGRAPHIC) if model == "rod" and objective == "minmax" else [(1.0, TIE_BREAK)]
+    weight, cap, settled = stages.pop(0), math.inf, None
 
     def slots(poses, n):
         pad = poses + [poses[0] if poses else (0.0, 0.0)] * (n - len(poses))
@@ -759,23 +778,24 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             status, message = "failed", f"the active set outgrew the NLP: {', '.join(over)}"
             break
         con, spi, cab = slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS), cable_slots(n_cable)
-        p = np.concatenate([qs, qp, weights, con, spi, cab])
+        p = np.concatenate([qs, qp, weights, con, spi, cab, weight])
         # Each slot's block starts from the linear solution where its pose is new, else where the
         # last solve left it.
-        x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs, qp]), con.reshape(3, -1)[:2],
+        x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs[lead], qp[lead]]), con.reshape(3, -1)[:2],
                                                      spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + n_pairs).T[:2]))
         if model == "rod" and objective == "minmax":
             # The level starts at the largest measure the check found, not below it: the rod's
             # worst pose can move far (from the largest bend to a small one: 6.9 N at the
             # prototype), and IPOPT's warm start from rows that far violated failed.
-            x[len(x0)] = max(x[len(x0)], seen)
+            x[len(x0)] = min(max(x[len(x0)], seen), cap)
         free = np.r_[np.full(prob.n_levels, np.inf), np.tile(box, blocks.total // max(len(box), 1))]
+        high = np.r_[np.full(prob.n_levels, cap), free[prob.n_levels:]]
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
         # the warm start fails, a cold start from the previous design decides.
         lbg, ubg = prob.bounds({"tension": con[2 * CAPACITY:], "spine": spi[2 * SPINE_SLOTS:],
                                 "cable": cab.reshape(-1, 5 + n_pairs)[:, 2]})
-        bounds = dict(p=p, lbx=np.r_[lbx, -free], ubx=np.r_[ubx, free], lbg=lbg, ubg=ubg)
+        bounds = dict(p=p, lbx=np.r_[lbx, -free], ubx=np.r_[ubx, high], lbg=lbg, ubg=ubg)
         tries = [(prob.warm, {"lam_x0": lam[0], "lam_g0": lam[1]})] if lam is not None else []
         for solver, warm in tries + [(prob.solver, {})]:
             sol = solver(x0=x, **bounds, **warm)
@@ -787,7 +807,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         x = np.array(sol["x"]).ravel()
         blocks.unpack(x[len(x0) + prob.n_levels:])
         values = sp_.values(x[:len(x0)] * scale)
-        value = float(sol["f"]) - TIE_BREAK * _wire_volume(values) / _wire_volume(start_values(mech))
+        value = (float(sol["f"]) - weight[1] * _wire_volume(values) / _wire_volume(start_values(mech))) / weight[0]
         if status not in ("solved", "acceptable"):
             message = f"IPOPT: {status} in round {rounds}" + (
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
@@ -817,12 +837,31 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         if not new and not failing and not cable_failing:
             message = ("the check grid and the continuous search agree with the NLP" if objective == "minmax"
                        else "the check grid agrees with the NLP")
-            break
+            if stages and rounds == max_rounds:
+                message += f" (its least-wire-volume stage not run: the {max_rounds} rounds are spent)"
+            if not stages or rounds == max_rounds:
+                break
+            settled = (values, value, grid_value, continuous_value, sols, list(active), list(spine_active),
+                       list(cable_active), status, message, rounds)
+            weight, cap = stages.pop(0), value + TIE_BREAK
+            continue
         active.extend(new)
         spine_active.extend(new_spine if failing else [])
         cable_active.extend(new_cable)
     else:
         status, message = "failed", f"the exchange method did not settle in {max_rounds} rounds"
+    if settled is not None:
+        first_value, first_rounds = settled[1], settled[-1]
+        if status in ("solved", "acceptable"):
+            later = f"round {rounds}" if rounds == first_rounds + 1 else f"rounds {first_rounds + 1}-{rounds}"
+            message += (f" (rounds 1-{first_rounds}: {first_value:.9f} N); then {later}: the least wire volume with "
+                        f"T_{measure} within {TIE_BREAK:g} N of it at the held poses")
+        else:
+            # The second stage failed: the first stage's optimum, checked, stands.
+            why = message
+            (values, value, grid_value, continuous_value, sols, active, spine_active, cable_active, status,
+             message, _) = settled
+            message += f" (rounds 1-{first_rounds}; the least wire volume at that T_{measure} not reached: {why})"
     message += begun
     from .design import limits_at
     at = mechanism_of(mech, values, sp_.spring_free)

@@ -353,10 +353,9 @@ def block_size(mech: Mechanism, model: str) -> int:
 def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     """The pose (theta_s, theta_p) of the design v (consts: spring_constants of v), w its block."""
     K, l0, h0, beta0, C0 = consts
-    m, h = mech.payload.nominal
     t0, a, b = v["t0"], v["base_radius"], v["platform_radius"]
     d, r = v["wire_diameter"], v["coil_radius"]
-    q = ca.vertcat(ts, tp, t0, m, h, a, b)
+    q = pose_q(mech, v, ts, tp)
     if uses_general(mech, model, None):
         if model == "elastica":
             return _planar_elastica_state(mech, q, consts, d, r, w)
@@ -373,6 +372,43 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     base, top = _cable_ends(q, s0, a, b)
     return PoseState(q, T, eqs, disc, s0, base, top,
                      lambda: _spine_limits(mech, q, consts, d, r, s0, F1, M, s, ds, base, top))
+
+
+def pose_q(mech: Mechanism, v: dict, ts, tp):
+    """q = (theta_s, theta_p, t0, m, h, a, b) of the pose (general.Q_NAMES, model.POSE), the payload nominal."""
+    m, h = mech.payload.nominal
+    return ca.vertcat(ts, tp, v["t0"], m, h, v["base_radius"], v["platform_radius"])
+
+
+def shared_blocks(mech: Mechanism, model: str) -> bool:
+    """Whether a pose's block is one for every theta_s at its theta_p: on the paper's layout the
+    elastica's and the rod's unknowns and equations are those of the bending plane (the paper's
+    (18) and in-plane balance; distribution._planar_rod's, identical in theta_s by the layout's
+    symmetry), only the tensions' expansion T_i(theta_s) depends on it."""
+    return mech.is_paper_layout and model in ("elastica", "rod")
+
+
+def tensions(mech: Mechanism, model: str, v: dict, consts, ts, tp, w):
+    """state(...).T without the block's equations (an MX block's call would integrate the rod for
+    them too): the paper's rod's by its expansion, a general block's from its zeta, which ends
+    with T in general.py's scaled units; the SX states' (the elastica's, the closed form's) are
+    pruned to T by the graph itself."""
+    if model == "rod" and mech.is_paper_layout:
+        return _paper_rod_tensions(general.physics(mech))(w, pose_q(mech, v, ts, tp))
+    if uses_general(mech, model, None) and model != "elastica":
+        scale = general._scales(general.physics(mech), general.layout_of(mech).n, model)[0]
+        nz, N = len(scale), general.layout_of(mech).n
+        return (w[nz - N:nz] * ca.DM(scale[nz - N:])).T
+    return state(mech, model, v, consts, ts, tp, w).T
+
+
+@functools.lru_cache(maxsize=4)
+def _paper_rod_tensions(mech: Mechanism) -> ca.Function:
+    N = general.layout_of(mech).n
+    scale_g = general._scales(mech, N, "rod")[0]
+    w, q = ca.MX.sym("w", 6), ca.MX.sym("q", len(general.Q_NAMES))
+    z = distribution.planar_rod_expand(mech)(w, q) * ca.DM(scale_g)
+    return ca.Function("codesign_paper_rod_tensions", [w, q], [z[z.numel() - N:].T])
 
 
 def _general_state(mech, q, consts, d, r, w) -> PoseState:

@@ -45,14 +45,14 @@ def neighbours(mech, space, values: dict, rng, n: int):
 
 
 def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
-    """Every co-design slot Function's rows (codesign._slot_functions: node, slot, spine, pairs)
-    differentiated in the design x and the pose block w, against central differences at (x0, w0)
-    (any point will do: the block need not solve its pose)."""
+    """Every co-design slot Function's rows (codesign._slot_functions: node, block, slot, spine,
+    pairs) differentiated in the design x and the pose block w, against central differences at
+    (x0, w0) (any point will do: the block need not solve its pose)."""
     import casadi as ca
     import numpy as np
-    node, slot, spine, _, pairs, _ = slot_functions
+    node, block, slot, spine, _, pairs, _ = slot_functions
     y0 = np.r_[x0, w0]
-    for f, args in ((node, (q, 25.0)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
+    for f, args in ((node, (q, 25.0)), (block, (q,)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
         def call(y):
             return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):]]))
         Y = ca.MX.sym("y", len(y0))

@@ -67,26 +67,59 @@ def test_constraint_jacobian_matches_finite_differences(mech, model):
     # Every row's derivatives in the design x and (elastica) the pose's block w, by central
     # differences; the block at the linear start of the pose (not a solution: any point will do).
     sp_ = codesign.space(mech)
-    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", model)
+    node, block, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", model)
     x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free])
     q = np.array([0.3, math.radians(18), 1.0])
     qc = np.r_[q, np.eye(len(codesign_pose.PAIRS))[2], 0.3, 0.7]
     w0 = np.array(init(x0, q)).ravel() * 1.01
     assert len(w0) == codesign_pose.block_size(mech, model)
     y0 = np.r_[x0, w0]
-    for f, args in ((slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,)), (glob, ())):
-        block = f.n_in() > len(args) + 1
+    for f, args in ((node, (q, 25.0)), (block, (q,)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,)), (glob, ())):
+        has_w = f.n_in() > len(args) + 1
 
         def call(y):
-            ins = [y[:len(x0)], *map(ca.DM, args)] + ([y[len(x0):]] if block else [])
+            ins = [y[:len(x0)], *map(ca.DM, args)] + ([y[len(x0):]] if has_w else [])
             return ca.vertcat(*f.call(ins))
-        n = len(y0) if block else len(x0)
+        n = len(y0) if has_w else len(x0)
+        if not sum(f.numel_out(k) for k in range(f.n_out())):
+            continue                    # the closed form's block: no rows
         Y = ca.MX.sym("y", len(y0))
         J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))[:, :n]
         h = 1e-6
         fd = np.column_stack([(np.array(call(ca.DM(y0 + h * e))).ravel() - np.array(call(ca.DM(y0 - h * e))).ravel())
                               / (2 * h) for e in np.eye(len(y0))[:n]])
         np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+@pytest.mark.parametrize("model", ["elastica", "rod"])
+def test_paper_layout_blocks_do_not_depend_on_theta_s__one_per_theta_p(mech, model, monkeypatch):
+    """On the paper's layout a pose's block is the bending plane's: its equations (here off their
+    solution) are the same at every theta_s, so the min-average NLP carries one per theta_p of the
+    quadrature; only the tensions' expansion depends on theta_s, and the node's (from the block
+    alone, codesign_pose.tensions) are the slot's (from its whole state) there."""
+    sp_ = codesign.space(mech)
+    node, block, _, _, _, _, init = codesign._slot_functions(mech, sp_, "average", "max", model)
+    slot = codesign._slot_functions(mech, sp_, "minmax", "max", model)[2]
+    assert codesign_pose.shared_blocks(mech, model) and not codesign_pose.shared_blocks(mech, "linear")
+    x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free]) * 1.01
+    rng = np.random.default_rng(7)
+    for tp in (0.05, 0.35):
+        w = np.array(init(x0, [0.0, tp, 1.0])).ravel() * (1 + 0.05 * rng.normal(size=block.size1_in(2)))
+        e0 = np.array(block(x0, [0.0, tp, 1.0], w)[1]).ravel()
+        assert np.abs(e0).max() > 1e-3                      # off the solution
+        tensions = []
+        for ts in (0.2, 0.6, 1.3):
+            e = np.array(block(x0, [ts, tp, 1.0], w)[1]).ravel()
+            np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12 * np.abs(e0).max())
+            T_node = 10 * np.array(node(x0, [ts, tp, 1.0], 0.0, w)[1]).ravel()
+            T_slot = 10 * np.array(slot(x0, [ts, tp, 1.0], 0.0, w)[0]).ravel()[:4]
+            np.testing.assert_allclose(T_node, T_slot, rtol=1e-12)
+            tensions.append(T_node)
+        assert np.ptp(tensions, axis=0).max() > 1e-3              # the tensions do depend on theta_s
+    monkeypatch.setattr(codesign, "ROD_JIT", False)          # its rows are all this needs
+    sizes = [codesign._problem(mech, sp_, "average", "max", 4, 2, 1, 0, model, share).lbg.size
+             for share in (None, (0, 0, 1, 1))]
+    assert sizes[0] - sizes[1] == 2 * (block.size1_out(0) + block.size1_out(1))
 
 
 def test_elastica_block__solved__is_the_production_elastica(mech):
@@ -210,8 +243,8 @@ def test_elastica_codesign__where_the_production_rejects_a_held_pose__fails_with
 
 
 def test_elastica_average_codesign__the_production_elastica_quadrature(mech):
-    """The min-average co-design under the elastica (256 quadrature nodes, each a block of the
-    NLP): its value is the 16 x 16 quadrature of the production elastica at the design, its blocks
+    """The min-average co-design under the elastica (256 quadrature nodes, a block of the NLP per
+    theta_p, shared by its 16 theta_s nodes): its value is the 16 x 16 quadrature of the production elastica at the design, its blocks
     stay on the physical branch, every limit holds, and the linear min-average optimum judged by
     the elastica's quadrature is no better."""
     from neckopt.design import measure_of, quadrature
@@ -234,19 +267,19 @@ def test_elastica_nlp__every_pose_block_holds_the_physical_branch(mech, measure)
     # A row s0 / t0 + BRANCH_TOL >= 0 per elastica block, at the objective nodes (both measures)
     # and in the slots; the linear closed form's NLP has none (its root is on the branch).
     sp_ = codesign.space(mech)
-    node, slot, spine, _, _, init = codesign._slot_functions(mech, sp_, "average", measure, "elastica")
-    assert node.size1_out(1) == (5 if measure == "max" else 1)
-    lin_node = codesign._slot_functions(mech, sp_, "average", measure, "linear")[0]
-    assert lin_node.size1_out(1) == (4 if measure == "max" else 0)
+    node, block, slot, spine, _, _, init = codesign._slot_functions(mech, sp_, "average", measure, "elastica")
+    assert node.size1_out(1) == (4 if measure == "max" else 0) and block.size1_out(0) == 1
+    lin_block = codesign._slot_functions(mech, sp_, "average", measure, "linear")[1]
+    assert lin_block.size1_out(0) == 0
     x = [mech.base_radius / 0.01, mech.platform_radius / 0.01, *(codesign.start_values(mech)[n] / codesign.SCALE[n]
                                                                   for n in sp_.free[2:])]
     q = [0.3, 0.2, 1.0]
     w = init(x, q)
     s0 = float(w[0]) * 0.1 * mech.t0                       # the block's scaling of s0
-    assert float(node(x, q, 0.0, w)[1][-1]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
+    assert float(block(x, q, w)[0]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
     assert float(slot(x, q, 0.0, w)[1][-1]) == pytest.approx(s0 / mech.t0 + codesign.BRANCH_TOL, rel=1e-12)
     sizes = [codesign._problem(mech, sp_, "average", measure, n, 2, 1, 0, "elastica").lbg.size for n in (2, 3)]
-    assert sizes[1] - sizes[0] == node.size1_out(1) + codesign_pose.block_size(mech, "elastica")
+    assert sizes[1] - sizes[0] == node.size1_out(1) + 1 + codesign_pose.block_size(mech, "elastica")
 
 
 def test_anchors_only_matches_the_radii_design(mech):
@@ -368,9 +401,9 @@ def test_cli_design_runs_the_codesign_and_refuses_bad_input(tmp_path):
     out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(bad), "--objective", "minmax",
                           "--measure", "max"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 2 and "flexural_rigidity" in out.stderr and len(out.stderr.strip().splitlines()) == 1
-    tri = ROOT / "configs" / "tri120_codesign.yaml"        # the rod's min-max runs on the paper's layout only
-    out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(tri), "--objective", "minmax",
-                          "--measure", "max", "--model", "rod"], capture_output=True, text=True, timeout=600)
+    hexa = ROOT / "configs" / "hex60_codesign.yaml"        # the rod runs on three cables and the paper's layout
+    out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(hexa), "--objective", "average",
+                          "--measure", "sum", "--model", "rod"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 2 and "linear" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     raw = yaml.safe_load(CONFIG.read_text())
     raw["design"]["wire_diameter_bounds"] = [0.004, 0.002]

@@ -72,7 +72,7 @@ def test_block_on_a_skewed_four_cable_layout_with_radius_lists(tmp_path_factory)
 def _block_against_production(mech):
     """The block test's checks at POSES; returns the production twist there."""
     sp_, x0 = design_x(mech)
-    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
+    node, _, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(mech, values, True)
     sp, lim = at.spring, mech.limits
@@ -108,7 +108,7 @@ def test_constraint_jacobian_matches_finite_differences(mech):
     perturbed off its solution: any point will do)."""
     sp_, x0 = design_x(mech, 1.02)
     fns = codesign._slot_functions(mech, sp_, "minmax", "max")
-    init = fns[5]
+    init = fns[6]
     q = np.array([0.9, math.radians(17), 1.0])
     n_pairs = len(codesign_pose.pairs(mech.n_cables))
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]

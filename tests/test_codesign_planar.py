@@ -72,7 +72,7 @@ def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, 
     limits.margins' (the production centreline from the nodes, refined between its samples)."""
     mech = request.getfixturevalue(which)
     sp_, x0 = design_x(mech)
-    node, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", "elastica")
+    node, _, slot, spine, glob, pairs, init = codesign._slot_functions(mech, sp_, "minmax", "max", "elastica")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(mech, values, True)
     sp, lim = at.spring, mech.limits
@@ -131,7 +131,7 @@ def test_constraint_jacobian_matches_finite_differences(hexa):
     sp_, x0 = design_x(hexa)
     x0 = x0 * 1.02
     fns = codesign._slot_functions(hexa, sp_, "minmax", "max", "elastica")
-    init = fns[5]
+    init = fns[6]
     q = np.array([0.9, math.radians(17), 1.0])
     n_pairs = len(codesign_pose.pairs(hexa.n_cables))
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]

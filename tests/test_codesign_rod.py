@@ -5,6 +5,7 @@ and what is not offered refused."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -63,7 +64,7 @@ def test_block__solved__is_the_production_rod_and_its_limits(request, layout, sc
     clearance to 3 um, stress and coil gap (the rod's own local compression) to 1e-4 relative."""
     tri = request.getfixturevalue(layout)
     sp_, x0 = design_x(tri, scale, kept=KEPT)
-    node, slot, spine, glob, pairs, init = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
+    node, _, slot, spine, glob, pairs, init = codesign._slot_functions(tri, sp_, "minmax", "max", "rod")
     values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
     at = codesign.mechanism_of(tri, values, True)
     sp, lim = at.spring, tri.limits
@@ -101,6 +102,23 @@ def test_block__solved__is_the_production_rod_and_its_limits(request, layout, sc
         assert gap.min() == pytest.approx(marg.coil_gap[k], rel=1e-4)
 
 
+@pytest.mark.parametrize("layout", ["tri", "paper"])
+def test_node_tensions_from_the_block_alone_are_the_slot_s(request, layout):
+    """The objective node takes its tensions from the block's unknowns alone (codesign_pose.tensions:
+    no rod integration), the slots from the whole state (the block's call): the same numbers, here
+    off the block's solution."""
+    mech = request.getfixturevalue(layout)
+    sp_, x0 = design_x(mech, 1.02, kept=KEPT)
+    node, _, slot, _, _, _, init = codesign._slot_functions(mech, sp_, "minmax", "max", "rod")
+    rng = np.random.default_rng(5)
+    for ts, tp in POSES:
+        q = np.array([ts, tp, 1.0])
+        w = np.array(init(x0, q)).ravel() * (1 + 0.05 * rng.normal(size=node.size1_in(3)))
+        T_node = 10 * np.array(node(x0, q, 0.0, w)[1]).ravel()
+        T_slot = 10 * np.array(slot(x0, q, 0.0, w)[0]).ravel()[:mech.n_cables]
+        np.testing.assert_allclose(T_node, T_slot, rtol=1e-12, atol=1e-12 * np.abs(T_slot).max())
+
+
 @pytest.mark.parametrize("layout, size, n_pairs", [("tri", 9 + 3, 3), ("paper", 6, 6)])
 def test_constraint_jacobian_matches_finite_differences(request, layout, size, n_pairs):
     """Every row's derivatives in the design x and the rod block w by central differences (the
@@ -110,7 +128,7 @@ def test_constraint_jacobian_matches_finite_differences(request, layout, size, n
     fns = codesign._slot_functions(mech, sp_, "minmax", "max", "rod")
     q = np.array([0.9, math.radians(17), 1.0])
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
-    w0 = np.array(fns[5](x0, q)).ravel() * 1.01
+    w0 = np.array(fns[6](x0, q)).ravel() * 1.01
     assert len(w0) == codesign_pose.block_size(mech, "rod") == size
     slot_jacobians_match_differences(fns, x0, w0, q, qc)
 
@@ -162,46 +180,52 @@ def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_bette
     assert tried >= 3
 
 
-def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(paper):
+@pytest.mark.parametrize("layout", ["tri", "paper"])
+def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request, layout):
     """Under the rod, bending relieves the spring's compression (its ends held t0 apart, its arc
-    longer), so at the prototype's co-design the worst pose is the straight spring, where the
-    cables' axial components carry F2 - m g: T_max >= (F2 - m g) / N >= (min_compression - m g) / N
-    for every design the co-design may choose (a lower bound by hand). The rod's min-max T_max
-    meets it to 1e-9 (so no design does better), it is the production rod's T_max at the straight
-    pose at its design (whose F2 is K (l0 - t0)), no check pose and no local search finds more
-    (1e-7), and every limit holds on the check grid."""
-    res = codesign.codesign(paper, "minmax", "max", model="rod")
+    longer), so at these co-designs the worst pose is near the straight spring, where the cables'
+    axial components carry F2 - m g: T_max >= (F2 - m g) / N >= (min_compression - m g) / N for
+    every design the co-design may choose (a lower bound by hand; at the straight pose the
+    symmetric layouts' tensions are equal). The rod's min-max runs in two stages: its first meets
+    the bound to 1e-9 N (its message states the value), its second takes the least wire volume
+    with T_max within TIE_BREAK of it at the held poses; so the value is within TIE_BREAK of the
+    bound, the straight pose's production T_max (whose F2 is K (l0 - t0)) lies between the bound
+    and the value, no check pose and no local search finds more than the value (1e-7), and every
+    limit holds."""
+    mech = request.getfixturevalue(layout)
+    res = codesign.codesign(mech, "minmax", "max", model="rod")
     assert res.success, res.message
-    m, _ = paper.payload.nominal
-    bound = (paper.min_compression - m * paper.gravity) / paper.n_cables
-    assert res.value == pytest.approx(bound, rel=1e-9)
-    at = codesign.mechanism_of(paper, res.variables, True)
+    m, _ = mech.payload.nominal
+    bound = (mech.min_compression - m * mech.gravity) / mech.n_cables
+    stages = re.search(r"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume", res.message)
+    assert stages, res.message
+    first = float(stages.group(1))                          # printed to 1e-9 N
+    assert first == pytest.approx(bound, abs=1e-9)
+    assert bound - 1e-9 <= res.value <= first + codesign.TIE_BREAK + 1e-9
+    at = codesign.mechanism_of(mech, res.variables, True)
     straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")
     assert straight.success.all()
     np.testing.assert_allclose(straight.F2, at.spring.rate * (at.spring.free_length - at.t0), rtol=1e-9)
-    assert straight.tensions.max() == pytest.approx(res.value, rel=1e-9)
-    s = statics.solve_poses(at, *_check_grid(at), model="rod")
+    assert bound - 1e-9 <= straight.tensions.max() <= res.value + 1e-9
+    s = statics.solve_poses(at, *(_check_grid(at) if mech.is_paper_layout else general_check_grid(at)), model="rod")
     assert s.success.all() and s.feasible.all()
     assert np.nanmax(s.tensions) <= res.value * (1 + 1e-7)
     assert res.continuous_value <= res.value * (1 + 1e-7)
+    assert res.limits["binding_limits"] == []
 
 
-def test_rod_min_max_on_three_cables__and_on_redundant_layouts_other_than_the_paper_s__refused(tri, paper):
-    """The rod's min-max on three cables did not converge where it was tried (codesign.ROD_MINMAX);
-    on more than three cables off the paper's layout its blocks are a KKT system through the
-    integration (codesign.ROD_KKT): one line before any computation, by the API and the CLI's check."""
+def test_rod_on_redundant_layouts_other_than_the_paper_s__refused(tri, paper):
+    """On more than three cables off the paper's layout the rod's blocks are a KKT system through
+    the integration (codesign.ROD_KKT): one line before any computation, by the API and the CLI's
+    check; three cables and the paper's layout pass it."""
     hex60 = neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml")
     with pytest.raises(InputError, match="model 'rod' on hex60_codesign .6 cables.: not offered"):
         codesign.codesign(hex60, "average", "max", model="rod")
     with pytest.raises(InputError, match="not offered"):
         api.codesign_check(hex60, "rod", None)
-    for measure in ("max", "sum"):
-        with pytest.raises(InputError, match="'minmax' with model 'rod' on tri120_codesign .3 cables.: not offered.*"
-                                             "use objective 'average'"):
-            codesign.codesign(tri, "minmax", measure, model="rod")
     for mech in (tri, paper):
-        api.codesign_check(mech, "rod", None, "average", "sum")
-    api.codesign_check(paper, "rod", None, "minmax", "max")
+        for objective in codesign.OBJECTIVES:
+            api.codesign_check(mech, "rod", None, objective, "sum")
 
 
 def test_the_paper_path_s_scan_refuses_the_rod(paper):
