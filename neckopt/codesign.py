@@ -26,12 +26,12 @@ one period of the layout. The rod also runs on the paper's layout, each pose a b
 planar distribution's reduction (codesign_pose.paper_rod_block). On the paper's layout the
 elastica's and the rod's blocks do not depend on theta_s: the min-average holds one per theta_p
 of its quadrature (codesign_pose.shared_blocks). The rod's min-max runs in two stages
-(LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in the active
-set: tensions in [tension_min, tension_max]; the clearance at codesign_pose.SAMPLES + 1 points of
-the centreline per cable (the points' distance to the segment, with CLEARANCE_ALLOWANCE for the
-curve between them); the Wahl-corrected stress and the gap between coils on both sides of the
-bend (in 3D: the bending moment's magnitude) at the same points (with STRESS_ALLOWANCE); the
-buckling margin; the spring index D / d within
+(LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a
+constraint at the poses in the active set: tensions in [tension_min, tension_max]; the clearance
+at codesign_pose.SAMPLES + 1 points of the centreline per cable (the points' distance to the
+segment, with CLEARANCE_ALLOWANCE for the curve between them); the Wahl-corrected stress and the
+gap between coils on both sides of the bend (in 3D: the bending moment's magnitude) at the same
+points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d within
 `design.spring_index_bounds`. The active set is found by the exchange method: after each solve the
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
@@ -230,10 +230,10 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     w) -> (rows <= 0: the elastica's physical branch, equations): an objective node's block (one
     per theta_p where codesign_pose.shared_blocks); `slot` (x, q = (theta_s, theta_p, on), z,
     w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium (the
-    elastica's branch); `spine` (x, q, w) -> rows >= 0: the spine's limits at every point; `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t),
-    w) -> row >= 0: a pair's distance at its closest points (s, t); `glob` (x): pose-free limits;
-    `init` (x, q) -> w: a block's start (the linear solution and profile; Newton for the general
-    block)."""
+    elastica's branch); `spine` (x, q, w) -> rows >= 0: the spine's limits at every point;
+    `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t), w) -> row >= 0: a pair's distance
+    at its closest points (s, t); `glob` (x): pose-free limits; `init` (x, q) -> w: a block's
+    start (the linear solution and profile; Newton for the general block)."""
     nv = len(sp_.free)
     # The rod's blocks are MX (its integration one mapaccum call, codesign_pose): so are its slots.
     Sym = ca.MX if model == "rod" else ca.SX
@@ -301,7 +301,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     its pose)."""
     node, block, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
     nw = block_size(mech, model)
-    share = tuple(range(n_obj)) if share is None else share
+    own = share is None or tuple(share) == tuple(range(n_obj))        # a block per node
+    share = tuple(range(n_obj)) if share is None else tuple(share)
     n_blk = len(set(share))
     lead = [share.index(j) for j in range(n_blk)]
     x = ca.MX.sym("x", len(sp_.free))
@@ -326,7 +327,6 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     else:
         qo = ca.reshape(P[:3 * n_obj], n_obj, 3).T
         uo = z.T if measure == "max" else ca.MX.zeros(1, n_obj)
-        own = share == tuple(range(n_obj))
         terms, rows = node.map(n_obj)(ca.repmat(x, 1, n_obj), qo, uo, W[0] if own else W[0][:, list(share)])
         f = ca.sum2(terms)
         if rows.numel():                # the epigraph of T_max
@@ -362,7 +362,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     f = c[0] * f + c[1] * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": ca.vertcat(P, c), "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
-            + ("" if model == "linear" else f"_{model}") + ("" if n_blk == n_obj else f"_shared{n_blk}"))
+            + ("" if model == "linear" else f"_{model}") + ("" if own else f"_shared{n_blk}"))
     opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL),
             # The rod's Hessian stays a graph of its step's calls: expanded, each slot would inline
             # the RK4 integration's second derivatives (codesign_pose).
