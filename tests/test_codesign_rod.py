@@ -15,7 +15,8 @@ from conftest import (ROOT, bending_from_rows, design_x, neighbours, slot_jacobi
                       spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, formulation, limits, statics
 from neckopt.config import InputError
-from neckopt.design import _check_grid, general_average_value, general_check_grid, general_kind, quadrature
+from neckopt.design import (_check_grid, general_average_value, general_check_grid, general_kind, measure_of,
+                            quadrature)
 
 #: Kept at the config's value where a test scales the design (free_length: t0 < l0 must hold).
 KEPT = ("active_coils", "free_length")
@@ -180,24 +181,25 @@ def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_bette
     assert tried >= 3
 
 
-@pytest.mark.parametrize("layout", ["tri", "paper"])
-def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request, layout):
+@pytest.mark.parametrize("layout, measure", [("tri", "max"), ("paper", "max"), ("paper", "sum")])
+def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request, layout, measure):
     """Under the rod, bending relieves the spring's compression (its ends held t0 apart, its arc
     longer), so at these co-designs the worst pose is near the straight spring, where the cables'
-    axial components carry F2 - m g: T_max >= (F2 - m g) / N >= (min_compression - m g) / N for
-    every design the co-design may choose (a lower bound by hand; at the straight pose the
+    axial components carry F2 - m g: T_sum >= F2 - m g >= min_compression - m g and T_max >= that
+    / N for every design the co-design may choose (lower bounds by hand; at the straight pose the
     symmetric layouts' tensions are equal). The rod's min-max runs in two stages: its first meets
     the bound to 1e-9 N (its message states the value), its second takes the least wire volume
-    with T_max within TIE_BREAK of it at the held poses; so the value is within TIE_BREAK of the
-    bound, the straight pose's production T_max (whose F2 is K (l0 - t0)) lies between the bound
-    and the value, no check pose and no local search finds more than the value (1e-7), and every
-    limit holds."""
+    with the measure within TIE_BREAK of it at the held poses; so the value is within TIE_BREAK
+    of the bound, the straight pose's production measure (whose F2 is K (l0 - t0)) lies between
+    the bound and the value, no check pose and no local search finds more than the value (1e-7),
+    and every limit holds."""
     mech = request.getfixturevalue(layout)
-    res = codesign.codesign(mech, "minmax", "max", model="rod")
+    res = codesign.codesign(mech, "minmax", measure, model="rod")
     assert res.success, res.message
     m, _ = mech.payload.nominal
-    bound = (mech.min_compression - m * mech.gravity) / mech.n_cables
-    stages = re.search(r"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume", res.message)
+    bound = (mech.min_compression - m * mech.gravity) / (mech.n_cables if measure == "max" else 1)
+    stages = re.search(rf"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with "
+                       rf"T_{measure} within", res.message)
     assert stages, res.message
     first = float(stages.group(1))                          # printed to 1e-9 N
     assert first == pytest.approx(bound, abs=1e-9)
@@ -206,10 +208,10 @@ def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request,
     straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")
     assert straight.success.all()
     np.testing.assert_allclose(straight.F2, at.spring.rate * (at.spring.free_length - at.t0), rtol=1e-9)
-    assert bound - 1e-9 <= straight.tensions.max() <= res.value + 1e-9
+    assert bound - 1e-9 <= measure_of(straight.tensions, measure).max() <= res.value + 1e-9
     s = statics.solve_poses(at, *(_check_grid(at) if mech.is_paper_layout else general_check_grid(at)), model="rod")
     assert s.success.all() and s.feasible.all()
-    assert np.nanmax(s.tensions) <= res.value * (1 + 1e-7)
+    assert np.nanmax(measure_of(s.tensions, measure)) <= res.value * (1 + 1e-7)
     assert res.continuous_value <= res.value * (1 + 1e-7)
     assert res.limits["binding_limits"] == []
 
