@@ -61,6 +61,7 @@ from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
                             init_block, pairs, pose_q, shared_blocks, state, tensions)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
+from .design import is_held, unheld
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
 from .statics import BRANCH_TOL, uses_general
@@ -114,6 +115,8 @@ LEXICOGRAPHIC = ((1.0, 0.0), (1e-3, 1.0))
 #: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
 #: straight one, which the check grid (theta_p > 0) leaves out.
 STRAIGHT = (0.0, 0.0)
+#: The spine's limits the spine slots hold (the cables' distance has slots of its own).
+SPINE_LIMITS = ("clearance", "shear_stress", "coil_gap")
 _WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6, "ipopt.warm_start_bound_push": 1e-9,
          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9}
 #: Off the paper's layout IPOPT starts with a small barrier: from mu = 0.1 its central path left
@@ -474,23 +477,32 @@ def _pose(sols, k):
 
 
 def _worst_poses(mech, sols, meas, T, objective, active, value):
-    """Check-grid poses to add to the tension slots: the largest measure (min-max), the worst
-    tension-limit violation of the held tensions T (held_tensions), a pose without equilibrium."""
-    add = []
+    """(poses, dispute): the check-grid poses to add to the tension slots -- the largest measure
+    (min-max), the worst tension-limit violation of the held tensions T (held_tensions), a pose
+    without equilibrium -- and why the exchange cannot go on where one of the first two is held
+    already (the NLP keeps it within its level and limits there; the production does not), else ''."""
+    add, why = [], {}
     lim = mech.limits
     if objective == "minmax":
         k = int(np.nanargmax(np.where(sols.success, meas, np.inf)))
         if not sols.success[k] or meas[k] > value * (1 + 1e-7) + 1e-9:
             add.append(k)
+            why[k] = f"{meas[k]:.9g} N there, above the NLP's {value:.9g} N"
     # An unsolved pose's row is all NaN: no violation to count (its pose is added below).
     viol = np.maximum(lim.tension_min - np.where(np.isnan(T), np.inf, T).min(axis=1),
                       -np.inf if lim.tension_max is None else np.where(np.isnan(T), -np.inf, T).max(axis=1)
                       - lim.tension_max)
     if (viol > 1e-7).any():
-        add.append(int(np.argmax(viol)))
+        k = int(np.argmax(viol))
+        add.append(k)
+        why.setdefault(k, f"its held tensions {viol[k]:.3g} N outside the tension limits there")
     if (~sols.success).any():
         add.append(int(np.flatnonzero(~sols.success)[0]))
-    return [_pose(sols, k) for k in dict.fromkeys(add) if _pose(sols, k) not in active]
+    held = [k for k in dict.fromkeys(add) if is_held(_pose(sols, k), active)]
+    dispute = next((f"the check's worst pose theta_s {math.degrees(sols.theta_s[k]):.6g} deg, theta_p "
+                    f"{math.degrees(sols.theta_p[k]):.6g} deg is held already, with {why[k]}: the NLP's block "
+                    "and the production solve disagree there" for k in held if k in why), "")
+    return unheld([_pose(sols, k) for k in add], active), dispute
 
 
 def _lost_pose(sols, active) -> str:
@@ -532,15 +544,14 @@ def _spine_worst(sols, active):
     m = sols.margins
     fails = m.fails
     new, failing = [], False
-    for name in ("clearance", "shear_stress", "coil_gap"):
+    for name in SPINE_LIMITS:
         v = getattr(m, name)
         if np.isnan(v).all():
             continue
         k = int(np.nanargmin(v))
         failing |= bool(fails[name].any())
-        if _pose(sols, k) not in active and _pose(sols, k) not in new:
-            new.append(_pose(sols, k))
-    return new, failing
+        new.append(_pose(sols, k))
+    return unheld(new, active), failing
 
 
 def _cable_worst(at: Mechanism, sols, held):
@@ -818,17 +829,30 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         if lost:
             status, message = "failed", f"{lost} (round {rounds})"
             break
-        new = _worst_poses(mech, sols, meas, held, objective, active, value)
+        new, dispute = _worst_poses(mech, sols, meas, held, objective, active, value)
         seen = float(np.nanmax(np.where(sols.success, meas, -np.inf)))
-        if objective == "minmax" and not new:
+        if objective == "minmax" and not new and not dispute:
             # Between the grid's poses: design.py's local worst-pose search at the design.
             continuous = _continuous_worst(at, measure, sols, model, newton)
             continuous_value = continuous[0]
-            if continuous[0] > value * (1 + 1e-7) + 1e-9 and continuous[1:] not in active:
-                new.append(continuous[1:])
-                seen = max(seen, continuous[0])
+            if continuous[0] > value * (1 + 1e-7) + 1e-9:
+                if is_held(continuous[1:], active):
+                    dispute = (f"the continuous search's worst pose theta_s {math.degrees(continuous[1]):.6g} deg, "
+                               f"theta_p {math.degrees(continuous[2]):.6g} deg is held already, with "
+                               f"{continuous[0]:.9g} N there, above the NLP's {value:.9g} N: the NLP's block and "
+                               "the production solve disagree there")
+                else:
+                    new.append(continuous[1:])
+                    seen = max(seen, continuous[0])
         new_spine, failing = _spine_worst(sols, spine_active)
         new_cable, cable_failing = _cable_worst(at, sols, cable_active)
+        if failing and not (new or new_spine or new_cable):
+            fails = sols.margins.fails
+            dispute = dispute or ("the spine's limits fail on the check grid with their worst poses held by the NLP ("
+                                  + ", ".join(n for n in SPINE_LIMITS if fails[n].any()) + ")")
+        if dispute:
+            status, message = "failed", f"{dispute} (round {rounds})"
+            break
         if cable_failing and not new_cable:
             status, message = "failed", (f"the cables still come closer than limits.cable_diameter = "
                                          f"{mech.limits.cable_diameter * 1e3:g} mm on the check grid with its closest "

@@ -42,6 +42,28 @@ PAPER_STARTS = ((0.05, 0.06), (0.06, 0.05))
 _OPTS = {"ipopt.tol": 1e-10, "ipopt.max_iter": 300, "ipopt.bound_relax_factor": 0.0}
 _SCALE = 0.01          # design variables are a / 1 cm, b / 1 cm: order one
 EXCHANGE_RTOL = 1e-6
+#: Poses within this (rad, in theta_s and theta_p) of a held pose are that pose: the local worst-pose
+#: search ends on a held pose only up to its own tolerance.
+HELD_ATOL = 1e-9
+#: The exchange's verdict where the check's worst poses are all held already: the NLP keeps the
+#: measure at or below its level there, the production solve does not, and adding them again would
+#: change nothing.
+HELD_DISPUTE = ("failed (the check's worst poses are held already: the optimiser's model of them and the "
+                "production solve disagree there)")
+
+
+def is_held(pose, held, atol: float = HELD_ATOL) -> bool:
+    """Whether the pose (theta_s, theta_p, ...) is one of `held`, to `atol` in every entry."""
+    return any(len(h) == len(pose) and all(abs(u - v) <= atol for u, v in zip(pose, h)) for h in held)
+
+
+def unheld(poses, held, atol: float = HELD_ATOL) -> list:
+    """The poses, in order and once each, that are not in `held` (is_held)."""
+    out = []
+    for p in poses:
+        if not is_held(p, [*held, *out], atol):
+            out.append(p)
+    return out
 
 
 @dataclass(frozen=True)
@@ -510,10 +532,14 @@ def design_minmax(mech, measure, model="linear", starts=PAPER_STARTS, max_rounds
                 break
             new = [(float(cts[k]), float(ctp[k])) for k in np.argsort(-vals)[:2]] + [(worst[1], worst[2])]
             new += [(float(cts[k]), float(ctp[k])) for k in np.argsort(-violation)[:2] if violation[k] > 0]
-            for p in new:
-                if p not in active:
-                    active.append(p)
+            fresh = unheld(new, active)
+            if not fresh:
+                status = HELD_DISPUTE
+                break
+            active += fresh
             x0 = x[:2]
+        else:
+            status = f"failed (the exchange did not settle in {max_rounds} rounds)"
         runs.append((tuple(start), (float(ab[0]), float(ab[1])), z, status, iters, z0))
         details.append((tuple(active), worst[0], rounds, z0))
     i = min(range(len(runs)), key=lambda k: runs[k][2] if runs[k][3] in ("solved", "acceptable") else np.inf)
@@ -876,7 +902,11 @@ def general_design_minmax(mech, measure, model, kind, starts, max_rounds=20):
                 break
             new = [(float(cts[k]), float(ctp[k])) for k in np.argsort(-vals)[:2]] + [(worst[1] % period, worst[2])]
             new += [(float(cts[k]), float(ctp[k])) for k in np.argsort(-violation)[:2] if violation[k] > 0]
-            active += [p for p in dict.fromkeys(new) if p not in active]
+            fresh = unheld(new, active)
+            if not fresh:
+                status = HELD_DISPUTE
+                break
+            active += fresh
         else:
             status = f"failed (the exchange did not settle in {max_rounds} rounds)"
         runs.append((tuple(start), ab, z, status, iters, z0))

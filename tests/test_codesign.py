@@ -417,3 +417,42 @@ def test_config_keys_round_trip_and_leave_other_digests(mech):
     assert again.digest == mech.digest and again.spring_bounds == mech.spring_bounds
     assert dict((n, (lo, hi)) for n, lo, hi in mech.spring_bounds)["active_coils"] == (3, 15)
     assert mech.min_compression == 68.9 and mech.spring.max_shear_stress == 5e8
+
+
+def test_worst_poses__a_held_pose_above_the_level_or_outside_the_limits_is_a_dispute(mech):
+    """_worst_poses adds what is not held and names a held pose where the production puts the
+    measure above the NLP's value or the held tensions outside the limits."""
+    from types import SimpleNamespace
+    ts, tp = np.array([0.0, 0.5, 1.0]), np.array([0.3, 0.3, 0.3])
+    sols = SimpleNamespace(theta_s=ts, theta_p=tp, success=np.ones(3, bool))
+    T = np.full((3, 4), 10.0)
+    meas = np.array([10.0, 12.0, 10.0])
+    new, dispute = codesign._worst_poses(mech, sols, meas, T, "minmax", [], 11.0)
+    assert new == [(0.5, 0.3)] and dispute == ""
+    new, dispute = codesign._worst_poses(mech, sols, meas, T, "minmax", [(0.5 + 1e-10, 0.3)], 11.0)
+    assert new == [] and "theta_s 28.6479 deg, theta_p 17.1887 deg is held already" in dispute
+    assert "12 N there, above the NLP's 11 N" in dispute
+    assert codesign._worst_poses(mech, sols, meas, T, "minmax", [(0.5, 0.3)], 12.0) == ([], "")
+    low = T.copy()
+    low[2, 1] = mech.limits.tension_min - 0.5
+    new, dispute = codesign._worst_poses(mech, sols, meas, low, "average", [(1.0, 0.3)], 12.0)
+    assert new == [] and "theta_s 57.2958 deg" in dispute and "0.5 N outside the tension limits" in dispute
+
+
+@pytest.mark.parametrize("where", ["continuous", "spine"])
+def test_codesign__a_held_pose_the_production_disputes__fails_naming_it(mech, monkeypatch, where):
+    """Should the production's local search put a held pose above the NLP's value, or a spine
+    limit fail where its worst poses are all held, the co-design fails at once with the reason --
+    not "agree", and not after its rounds ran out."""
+    held = (0.0, mech.theta_p_max)
+    if where == "continuous":
+        monkeypatch.setattr(codesign, "_continuous_worst", lambda *a, **k: (1e3, *held))
+    else:
+        monkeypatch.setattr(codesign, "_spine_worst", lambda sols, active: ([], True))
+    res = codesign.codesign(mech, "minmax", "max")
+    assert res.status == "failed" and not res.success and res.rounds < 20
+    if where == "continuous":
+        assert "the continuous search's worst pose theta_s 0 deg, theta_p 20 deg is held already" in res.message
+        assert "1000 N there" in res.message
+    else:
+        assert "the spine's limits fail on the check grid with their worst poses held" in res.message

@@ -155,3 +155,31 @@ def test_minmax_nlps__one_compiled_set_for_every_spring_and_height(mech):
     assert grid.success.all()
     assert abs(np.nanmax(grid.tensions) - res.value) <= 1e-6 * res.value
     assert abs(res.value - design_mod.design_minmax(mech, "max").value) > 0.1   # another mechanism's answer
+
+
+@pytest.mark.parametrize("general", [False, True], ids=["paper", "general"])
+def test_minmax__a_worst_pose_held_already__fails_instead_of_solving(mech, monkeypatch, general):
+    """Where the local search's worst pose is one the epigraph holds already yet above its level
+    (the epigraph's model and the production solve disagreeing there), the exchange cannot go on:
+    every start fails with that reason, none is returned solved, and the value is not taken."""
+    from neckopt import design as dz
+    held = (0.0, mech.theta_p_max)
+    if general:
+        monkeypatch.setattr(dz, "_general_worst", lambda *a, **k: (1e3, *held))
+        runs, _ = dz.general_design_minmax(mech, "max", "linear", dz.general_kind(mech, "linear", None)[1],
+                                           [(0.05, 0.06)])
+        statuses = [r[3] for r in runs]
+    else:
+        monkeypatch.setattr(dz, "_continuous_max", lambda *a, **k: (1e3, *held))
+        res = design(mech, "minmax", "max")
+        assert res.status == dz.HELD_DISPUTE
+        statuses = [r[3] for r in res.starts]
+    assert statuses and all(s == dz.HELD_DISPUTE for s in statuses)
+
+
+def test_held_poses__matched_within_the_tolerance_in_order_once():
+    from neckopt.design import HELD_ATOL, is_held, unheld
+    held = [(0.1, 0.2)]
+    assert is_held((0.1 + HELD_ATOL / 2, 0.2 - HELD_ATOL / 2), held)
+    assert not is_held((0.1 + 2 * HELD_ATOL, 0.2), held)
+    assert unheld([(0.3, 0.2), (0.1, 0.2), (0.3, 0.2 + 1e-12), (0.0, 0.0)], held) == [(0.3, 0.2), (0.0, 0.0)]
