@@ -235,7 +235,7 @@ def _balance(mech, layout, spine, z, q, spr, F0, L0):
     N = layout.n
     px, py, psi = z[0], z[1], z[2]
     p = ca.vertcat(px, py, t0)
-    T = z[z.numel() - N:].T
+    T = general.zeta_tensions(z, N)
     R = general.platform_rotation(theta_s, theta_p, psi)
     if spine == "linear":
         F_tip, M_tip = general.linear_spine_loads(K * (l0 - t0), beta0 * t0 / l0, C0 * t0 / l0,
@@ -397,8 +397,7 @@ def tensions(mech: Mechanism, model: str, v: dict, consts, ts, tp, w):
         return _paper_rod_tensions(general.physics(mech))(w, pose_q(mech, v, ts, tp))
     if uses_general(mech, model, None) and model != "elastica":
         scale = general._scales(general.physics(mech), general.layout_of(mech).n, model)[0]
-        nz, N = len(scale), general.layout_of(mech).n
-        return (w[nz - N:nz] * ca.DM(scale[nz - N:])).T
+        return general.zeta_tensions(w[:len(scale)] * ca.DM(scale), general.layout_of(mech).n)
     return state(mech, model, v, consts, ts, tp, w).T
 
 
@@ -408,8 +407,7 @@ def _paper_rod_tensions(mech: Mechanism) -> ca.Function:
     scale_g = general._scales(mech, N, "rod")[0]
     w, q = ca.MX.sym("w", 6), ca.MX.sym("q", len(general.Q_NAMES))
     z = distribution.planar_rod_expand(mech)(w, q) * ca.DM(scale_g)
-    return ca.Function("codesign_paper_rod_tensions", [w, q], [z[z.numel() - N:].T])
-
+    return ca.Function("codesign_paper_rod_tensions", [w, q], [general.zeta_tensions(z, N)])
 
 def _general_state(mech, q, consts, d, r, w) -> PoseState:
     K, l0, h0, beta0, C0 = consts

@@ -214,6 +214,11 @@ def _scales(mech: Mechanism, n: int, spine: str):
     return np.array(lead + [F0 / n] * n), F0, L0
 
 
+def zeta_tensions(z, N: int):
+    """T (1 x N) of zeta z in SI (its last N entries, the tensions)."""
+    return z[z.numel() - N:].T
+
+
 def build_general(mech: Mechanism, spine: str) -> GeneralModel:
     """The general Functions of a mechanism's physics (see `physics`) and a spine, built once."""
     return _build_general(physics(mech), spine)
@@ -235,7 +240,7 @@ def _build_general(mech: Mechanism, spine: str) -> GeneralModel:
     theta_s, theta_p, t0, m, h, a, b = ca.vertsplit(q)
     z = zeta * ca.DM(scale)
     px, py, psi = z[0], z[1], z[2]
-    T = z[nz - N:].T
+    T = zeta_tensions(z, N)
     R = platform_rotation(theta_s, theta_p, psi)
     p = ca.vertcat(px, py, t0)
     if spine == "linear":
