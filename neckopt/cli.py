@@ -16,10 +16,9 @@ import sys
 import threading
 from pathlib import Path
 
-from .config import MIN_BEND_DEG
-
 #: neckopt.api, imported by main() once its interrupt handler is in place (loading CasADi takes
-#: a noticeable time, and a Ctrl-C then must still end as "interrupted").
+#: a noticeable time, and a Ctrl-C then must still end as "interrupted"). Nothing above it imports
+#: numpy: its OpenBLAS starts a thread, which would take the SIGINT that _import_api holds back.
 api = None
 
 #: Largest --poses file read (a pose is ~20 bytes: millions of poses).
@@ -278,6 +277,7 @@ def _g(x) -> str:
 
 
 def _cmd_workspace(args) -> int:
+    from .config import MIN_BEND_DEG
     if args.theta_p_max is not None and not MIN_BEND_DEG <= args.theta_p_max < 90:
         raise UsageError(f"--theta-p-max {args.theta_p_max:g}: expected a bend in [{MIN_BEND_DEG:g}, 90) deg")
     mechs = [api.load_config(c) for c in args.configs]      # all inputs checked before any work
@@ -544,7 +544,8 @@ def _exit_code(err: Exception, interrupted: bool) -> int | None:
 def _import_api() -> None:
     """Import the API (and CasADi behind it) with SIGINT held back: a Ctrl-C that lands inside the
     extension modules' initialisation was seen to kill the process outright; held, it is delivered
-    once the import is done and ends the command as "interrupted"."""
+    once the import is done and ends the command as "interrupted". The threads the import starts
+    (OpenBLAS's) inherit the held mask, so the SIGINT cannot reach the process through them."""
     global api
     main_thread = threading.current_thread() is threading.main_thread()
     if main_thread:

@@ -213,12 +213,51 @@ def test_sigint_handler__restored_after_main(capsys):
     assert signal.getsignal(signal.SIGINT) is before
 
 
+def test_sigint_held_back_while_the_api_loads__in_every_thread_it_starts():
+    """The command line imports nothing that starts a thread before _import_api holds SIGINT
+    back (numpy's OpenBLAS does), so every thread of the loaded API keeps it blocked and a Ctrl-C
+    during the import waits for the main thread instead of interrupting the import from another."""
+    if not os.path.isdir("/proc/self/task"):
+        pytest.skip("needs /proc (Linux)")
+    code = ("import os, signal, sys\n"
+            "import neckopt.cli as cli\n"
+            "assert 'numpy' not in sys.modules, 'numpy before the handler'\n"
+            "cli._import_api()\n"
+            "def blocked(tid):\n"
+            "    status = open(f'/proc/self/task/{tid}/status').read()\n"
+            "    mask = int(status.split('SigBlk:')[1].split()[0], 16)\n"
+            "    return bool(mask >> (signal.SIGINT - 1) & 1)\n"
+            "tids = [t for t in os.listdir('/proc/self/task') if int(t) != os.getpid()]\n"
+            "print(len(tids), all(blocked(t) for t in tids), blocked(os.getpid()))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    n, others, main_blocked = p.stdout.split()
+    assert int(n) >= 1 and others == "True" and main_blocked == "False"
+
+
+def _started(p: subprocess.Popen, timeout: float = 30.0) -> None:
+    """Wait until the command line runs neckopt's own code (numpy, first imported under
+    _import_api's held SIGINT, is mapped): a SIGINT before that lands in Python's own start-up
+    (site, runpy), which no handler of ours can see, and a loaded machine can take 0.3 s there."""
+    maps = f"/proc/{p.pid}/maps"
+    end = time.monotonic() + timeout
+    while os.path.exists(maps) and time.monotonic() < end and p.poll() is None:
+        try:
+            with open(maps) as f:
+                if "numpy" in f.read():
+                    return
+        except OSError:
+            return
+        time.sleep(0.005)
+
+
 @pytest.mark.parametrize("delay", [0.3, 1.0, 2.0])
 def test_sigint_during_workspace__interrupted_exit_130(delay):
     env = {**os.environ, "NECKOPT_JIT": "0"}
     # A grid large enough to be still running at the latest delay (in the VM: NECKOPT_JIT=0).
     p = subprocess.Popen([sys.executable, "-m", "neckopt", "workspace", CFG, "--grid", "720x120", "--quiet"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    _started(p)
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     try:
