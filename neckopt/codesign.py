@@ -570,8 +570,7 @@ def _cable_worst(at: Mechanism, sols, held):
     dist, s, t = limits.segment_closest(base[k, i], top[k, i], base[k, j], top[k, j])
     c = int(np.argmin(dist))
     cut = (*_pose(sols, k), *np.eye(len(cable_pairs))[c], s[c], t[c])
-    repeated = any(np.allclose(cut, h, rtol=0.0, atol=1e-9) for h in held)
-    return ([] if repeated else [cut]), True
+    return ([] if is_held(cut, held) else [cut]), True
 
 
 def _binding(mech, sp_, values, sols, tol=1e-6):

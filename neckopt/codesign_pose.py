@@ -409,6 +409,7 @@ def _paper_rod_tensions(mech: Mechanism) -> ca.Function:
     z = distribution.planar_rod_expand(mech)(w, q) * ca.DM(scale_g)
     return ca.Function("codesign_paper_rod_tensions", [w, q], [general.zeta_tensions(z, N)])
 
+
 def _general_state(mech, q, consts, d, r, w) -> PoseState:
     K, l0, h0, beta0, C0 = consts
     t0 = q[2]
