@@ -183,3 +183,13 @@ def test_held_poses__matched_within_the_tolerance_in_order_once():
     assert is_held((0.1 + HELD_ATOL / 2, 0.2 - HELD_ATOL / 2), held)
     assert not is_held((0.1 + 2 * HELD_ATOL, 0.2), held)
     assert unheld([(0.3, 0.2), (0.1, 0.2), (0.3, 0.2 + 1e-12), (0.0, 0.0)], held) == [(0.3, 0.2), (0.0, 0.0)]
+
+
+def test_minmax__an_exchange_out_of_rounds_is_failed_not_solved(mech):
+    """One round does not settle the paper's min-max T_max (its optimum needs two): the level of
+    that round lies below the true min-max, so the result must not be called solved."""
+    from neckopt.design import design_minmax
+    short, full = design_minmax(mech, "max", max_rounds=1), design_minmax(mech, "max")
+    assert full.status == "solved" and full.exchange_rounds == 2
+    assert short.status == "failed (the exchange did not settle in 1 rounds)"
+    assert short.value < full.value * (1 - 1e-4)          # what "solved" would have claimed
