@@ -25,8 +25,8 @@ the RK4 tip conditions) -- the design quadrature and check grid design.py's gene
 one period of the layout. The rod also runs on the paper's layout, each pose a block of its
 planar distribution's reduction (codesign_pose.paper_rod_block). On the paper's layout the
 elastica's and the rod's blocks do not depend on theta_s: the min-average holds one per theta_p
-of its quadrature (codesign_pose.shared_blocks). The rod's min-max runs in two stages
-(LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a
+of its quadrature (codesign_pose.shared_blocks). The rod's min-max and the elastica's
+min-average of T_max on more than four cables run in two stages (LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a
 constraint at the poses in the active set: tensions in [tension_min, tension_max]; the clearance
 at codesign_pose.SAMPLES + 1 points of the centreline per cable (the points' distance to the
 segment, with CLEARANCE_ALLOWANCE for the curve between them); the Wahl-corrected stress and the
@@ -89,11 +89,6 @@ OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
 #: planar distribution exists, the rod on three cables and on the paper's layout (check_options).
 MODELS = ("linear", "elastica", "rod")
-#: Why the elastica's min-average of T_max is not offered on more than four cables (that of T_sum,
-#: without the levels, converged: 293 iterations at hex60_codesign).
-AVERAGE_KKT = ("not offered: its NLP (the planar elastica's KKT block and a level at each of the 256 quadrature "
-               "nodes) did not converge where it was tried (configs/hex60_codesign.yaml: IPOPT's 500 iterations "
-               "in 10 min)")
 #: Why the rod's co-design is not offered on redundant layouts other than the paper's.
 ROD_KKT = ("not offered: its blocks are the min-norm's KKT system through the rod's integration (third "
            "derivatives of the RK4 steps in the NLP's Hessian); tried once (configs/hex60_codesign.yaml, the "
@@ -110,6 +105,10 @@ _ROD_MINMAX = {"ipopt.mu_strategy": "adaptive"}
 #: without the tie-break, then runs on with the least wire volume as the objective and the level
 #: capped at that value + TIE_BREAK (the tie-break's own allowance), each stage's design checked;
 #: the level keeps a small weight there, so that it stays the largest held tension (the value).
+#: The elastica's min-average of T_max on more than four cables likewise (lexicographic): with the
+#: tie-break IPOPT crawled (hex60_codesign: its 500 iterations, the dual infeasibility stuck at
+#: 5e-3 with the adaptive barrier and with mu_init 0.1 alike), without it the same NLP solved
+#: (~300 iterations); its second stage caps the objective (the levels' quadrature) by a row.
 LEXICOGRAPHIC = ((1.0, 0.0), (1e-3, 1.0))
 #: The straight spine (theta_s, theta_p), held by the rod's min-max from its first round: bending
 #: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
@@ -204,6 +203,7 @@ class _Problem:
     ubg: np.ndarray
     n_levels: int
     switched: tuple             # (first row, rows per slot, slots, family) of the slot-switched rows
+    cap_row: int | None = None  # the objective's row (a lexicographic min-average), else None
 
     def bounds(self, on: dict) -> tuple[np.ndarray, np.ndarray]:
         """lbg, ubg with the rows of the off slots free (on: family -> 0/1 per slot). Their rows
@@ -288,6 +288,13 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     return node, block, slot, spine, glob, pair_rows, init
 
 
+def lexicographic(mech: Mechanism, objective: str, measure: str, model: str) -> bool:
+    """Whether the co-design runs in two stages (LEXICOGRAPHIC): the rod's min-max, the elastica's
+    min-average of T_max on more than four cables (its KKT blocks)."""
+    return (model == "rod" and objective == "minmax") or (
+        model == "elastica" and objective == "average" and measure == "max" and mech.n_cables > 4)
+
+
 @functools.lru_cache(maxsize=8)
 def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: int, n_con: int,
              n_spine: int, n_cable: int, model: str = "linear", share: tuple | None = None) -> _Problem:
@@ -301,7 +308,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     hold only where the check grid finds a spine limit at its worst), then (theta_s, theta_p, on,
     pair[6], s, t) of the n_cable slots of the cable-cable distance, then the weights c of the
     objective and of the wire volume; a slot with on = 0 is switched off (its block still solves
-    its pose)."""
+    its pose). A lexicographic min-average's last row is its objective, whose upper bound caps it
+    in the second stage (_Problem.cap_row)."""
     node, block, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
     nw = block_size(mech, model)
     own = share is None or tuple(share) == tuple(range(n_obj))        # a block per node
@@ -356,6 +364,9 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     add(eqs, 0.0, 0.0)
     lo_c, hi_c = mech.spring_index_bounds
     add(glob(x), np.array([0.0, lo_c, 1e-3, 0.0]), np.array([np.inf, hi_c, 1.0, np.inf]))
+    capped = objective == "average" and lexicographic(mech, objective, measure, model)
+    if capped:
+        add(f, -np.inf, np.inf)
     X = ca.vertcat(x, z, *(ca.vec(Wi) for Wi in W))
     # Ties (the tensions depend on the spring only through F2 and beta: a family of springs is
     # equally good) are broken by the least spring wire volume, weighted (c = (1, TIE_BREAK)) so
@@ -373,7 +384,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
             **(_ROD_MINMAX if model == "rod" and objective == "minmax" else {})}
     solver = nlp_solver(name, nlp, "ipopt", opts, jit=ROD_JIT if model == "rod" else JIT)
     warm = nlp_variant(solver, name + "_warm", {**opts, **_WARM})
-    return _Problem(solver, warm, X.numel(), np.concatenate(lbg), np.concatenate(ubg), n_levels, tuple(switched))
+    lbg, ubg = np.concatenate(lbg), np.concatenate(ubg)
+    return _Problem(solver, warm, X.numel(), lbg, ubg, n_levels, tuple(switched), len(ubg) - 1 if capped else None)
 
 
 @dataclass(frozen=True)
@@ -646,9 +658,8 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     layout's default) on this layout: the linear spine everywhere under the layout's default
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
-    layout and on the others where planar exists (general.planar_exists), its min-average of
-    T_max with more than four cables excepted (AVERAGE_KKT); the rod on three cables and on the
-    paper's layout under its planar distribution (ROD_KKT)."""
+    layout and on the others where planar exists (general.planar_exists); the rod on three cables
+    and on the paper's layout under its planar distribution (ROD_KKT)."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
@@ -663,9 +674,6 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
         if distribution not in (None, "planar"):
             raise InputError(f"distribution {distribution!r}: the elastica's co-design runs under the planar "
                              "distribution only")
-        if objective == "average" and measure == "max" and mech.n_cables > 4:
-            raise InputError(f"objective 'average' of T_max with model 'elastica' on {mech.name} ({mech.n_cables} "
-                             f"cables): {AVERAGE_KKT}; use objective 'minmax', measure 'sum', or model 'linear'")
         return
     if model == "rod" and mech.n_cables > 3 and not mech.is_paper_layout:
         raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
@@ -689,7 +697,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         or "elastica" (each pose of the NLP carries the collocated (18) as a block of unknowns and
         equations, the spring symbolic, under the planar distribution: the paper's layout and the
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
-        iterations and seconds the result includes, not its rounds), or "rod" (each pose a block
+        iterations and seconds the result includes, not its rounds; its min-average of T_max on
+        more than four cables in two stages, LEXICOGRAPHIC), or "rod" (each pose a block
         of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
         on three cables and on the paper's layout under its planar distribution; started
         likewise; its min-max in two stages, LEXICOGRAPHIC).
@@ -768,9 +777,10 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     values = sp_.values(x0 * scale)
     spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure, model)[1], [])
     lam, seen = None, -math.inf
-    # The rod's min-max in two stages (LEXICOGRAPHIC): its T_max, then the least wire volume with
-    # the level capped at that value + TIE_BREAK; elsewhere the tie-break rides along.
-    stages = list(LEXICOGRAPHIC) if model == "rod" and objective == "minmax" else [(1.0, TIE_BREAK)]
+    # Two stages where lexicographic: the objective, then the least wire volume with the objective
+    # capped at that value + TIE_BREAK (the min-max's level by its bound, the min-average by its
+    # row); elsewhere the tie-break rides along.
+    stages = list(LEXICOGRAPHIC) if lexicographic(mech, objective, measure, model) else [(1.0, TIE_BREAK)]
     weight, cap, settled = stages.pop(0), math.inf, None
 
     def slots(poses, n):
@@ -799,12 +809,14 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             # prototype), and IPOPT's warm start from rows that far violated failed.
             x[len(x0)] = min(max(x[len(x0)], seen), cap)
         free = np.r_[np.full(prob.n_levels, np.inf), np.tile(box, blocks.total // max(len(box), 1))]
-        high = np.r_[np.full(prob.n_levels, cap), free[prob.n_levels:]]
+        high = np.r_[np.full(prob.n_levels, cap if objective == "minmax" else np.inf), free[prob.n_levels:]]
         # Later rounds start from the previous round's primal-dual point (a new slot's rows
         # start with zero multipliers): IPOPT's default restart from mu = 0.1 can wander off. Where
         # the warm start fails, a cold start from the previous design decides.
         lbg, ubg = prob.bounds({"tension": con[2 * CAPACITY:], "spine": spi[2 * SPINE_SLOTS:],
                                 "cable": cab.reshape(-1, 5 + n_pairs)[:, 2]})
+        if prob.cap_row is not None:
+            ubg[prob.cap_row] = cap
         bounds = dict(p=p, lbx=np.r_[lbx, -free], ubx=np.r_[ubx, high], lbg=lbg, ubg=ubg)
         tries = [(prob.warm, {"lam_x0": lam[0], "lam_g0": lam[1]})] if lam is not None else []
         for solver, warm in tries + [(prob.solver, {})]:
@@ -877,14 +889,17 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         first_value, first_rounds = settled[1], settled[-1]
         if status in ("solved", "acceptable"):
             later = f"round {rounds}" if rounds == first_rounds + 1 else f"rounds {first_rounds + 1}-{rounds}"
+            within = (f"T_{measure} within {TIE_BREAK:g} N of it at the held poses" if objective == "minmax" else
+                      f"the average of T_{measure} within {TIE_BREAK:g} N of it")
             message += (f" (rounds 1-{first_rounds}: {first_value:.9f} N); then {later}: the least wire volume with "
-                        f"T_{measure} within {TIE_BREAK:g} N of it at the held poses")
+                        + within)
         else:
             # The second stage failed: the first stage's optimum, checked, stands.
             why = message
             (values, value, grid_value, continuous_value, sols, active, spine_active, cable_active, status,
              message, _) = settled
-            message += f" (rounds 1-{first_rounds}; the least wire volume at that T_{measure} not reached: {why})"
+            what = f"T_{measure}" if objective == "minmax" else f"average of T_{measure}"
+            message += f" (rounds 1-{first_rounds}; the least wire volume at that {what} not reached: {why})"
     message += begun
     from .design import limits_at
     at = mechanism_of(mech, values, sp_.spring_free)

@@ -146,6 +146,13 @@ def _judged(mech, values):
     the limits by limits.margins, the pose-free limits by hand, the min-max by design.py's general
     search (grid and local search). Returns (value, feasible)."""
     at = codesign.mechanism_of(mech, values, True)
+    kind = general_kind(at, "elastica", None)[1]
+    return (general_minmax_value(at, "max", "elastica", kind, at.base_radius, at.platform_radius),
+            _feasible(mech, at))
+
+
+def _feasible(mech, at) -> bool:
+    """_judged's feasibility of the designed mechanism `at`."""
     sp = at.spring
     s = statics.solve_poses(at, *general_check_grid(at), model="elastica")
     F2 = sp.rate * (sp.free_length - at.t0)
@@ -153,8 +160,7 @@ def _judged(mech, values):
     ok = (s.success.all() and s.feasible.all() and (s.s0 >= 0).all() and F2 >= mech.min_compression
           and 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) >= mech.limits.buckling_margin * F2
           and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
-    kind = general_kind(at, "elastica", None)[1]
-    return general_minmax_value(at, "max", "elastica", kind, at.base_radius, at.platform_radius), bool(ok)
+    return bool(ok)
 
 
 def test_six_cable_codesign__judged_by_the_production_elastica__no_feasible_neighbour_better(hexa, hex_optimum):
@@ -194,6 +200,51 @@ def test_six_cable_average_tsum__the_production_planar_elastica_quadrature(hexa)
     assert res.limits["binding_limits"] == []
 
 
+def test_six_cable_average_tmax__two_stages__the_production_quadrature__no_feasible_neighbour_better(hexa):
+    """The min-average T_max under the planar elastica on six cables (a KKT block and a level at
+    each quadrature node), lexicographic (codesign.LEXICOGRAPHIC): its first stage's value, then
+    the least wire volume within TIE_BREAK of it. The value is the production planar elastica's
+    quadrature at the design (Newton at the nodes) and within TIE_BREAK of the first stage's; the
+    design meets every limit by the production's check; the linear co-design's optimum judged by
+    the elastica's quadrature and random feasible neighbours are no better than the first stage."""
+    import re
+    from neckopt.design import general_average_value
+    linear = []            # the linear co-design the elastica's starts from, kept
+
+    def keep(*args, **kwargs):
+        linear.append(codesign_linear(*args, **kwargs))
+        return linear[-1]
+    codesign_linear = codesign.codesign
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(codesign, "codesign", keep)
+        res = codesign_linear(hexa, "average", "max", model="elastica")
+    assert res.success, res.message
+    assert [r.model for r in linear] == ["linear"]
+    first = re.search(r"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with the "
+                      r"average of T_max within 1e-06 N of it", res.message)
+    assert first, res.message
+    first = float(first.group(1))
+
+    def average(values):
+        at = codesign.mechanism_of(hexa, values, True)
+        kind = general_kind(at, "elastica", None)[1]
+        assert kind == "planar_kkt"
+        return float(general_average_value(at, "max", "elastica", kind, [at.base_radius], [at.platform_radius])[0]), at
+    value, at = average(res.variables)
+    assert res.value == pytest.approx(value, rel=1e-9)
+    assert first - 1e-8 <= value <= first + codesign.TIE_BREAK + 1e-8
+    assert _feasible(hexa, at) and res.limits["binding_limits"] == []
+    assert linear[0].success and average(linear[0].variables)[0] >= first * (1 - 1e-7)
+    rng = np.random.default_rng(11)
+    tried = 0
+    for v in neighbours(hexa, codesign.space(hexa), res.variables, rng, 6):
+        value, at = average(v)
+        if _feasible(hexa, at):
+            tried += 1
+            assert value >= first * (1 - 1e-7)
+    assert tried >= 3
+
+
 def test_turned_four_cables__the_paper_elastica_codesign(turned, paper_elastica_optimum):
     """The paper's mechanism turned by TURN, co-designed on the general path (its planar
     elastica block, check grid and worst-pose search over one period) has the paper's elastica
@@ -209,16 +260,14 @@ def test_turned_four_cables__the_paper_elastica_codesign(turned, paper_elastica_
 
 def test_layouts_without_planar__and_other_distributions__are_refused(tmp_path_factory, hexa):
     """The elastica is the planar graph form: a three-cable layout (no planar distribution) is
-    refused with the reason, as are min-norm with the elastica, the elastica's min-average of
-    T_max on six cables (codesign.AVERAGE_KKT); the CLI's check (api.codesign_check) says the same
-    before any computation."""
+    refused with the reason, as is min-norm with the elastica; the CLI's check
+    (api.codesign_check) says the same before any computation."""
     tri = codesign_config(tmp_path_factory, "tri120_codesign", {"cable_angles_deg": layout_angles("tri120")})
     with pytest.raises(InputError, match="planar distribution, which does not exist there.*use model 'linear'$"):
         codesign.codesign(tri, "minmax", "max", model="elastica")
     with pytest.raises(InputError, match="planar distribution only"):
         api.codesign_check(hexa, "elastica", "min-norm")
-    with pytest.raises(InputError, match="not offered"):
-        codesign.codesign(hexa, "average", "max", model="elastica")
+    api.codesign_check(hexa, "elastica", None, "average", "max")
     api.codesign_check(hexa, "elastica", None, "average", "sum")
     api.codesign_check(hexa, "elastica", "planar")
     api.codesign_check(hexa, "elastica", None)
