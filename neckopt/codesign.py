@@ -26,8 +26,9 @@ one period of the layout. The rod also runs on the paper's layout, each pose a b
 planar distribution's reduction (codesign_pose.paper_rod_block). On the paper's layout the
 elastica's and the rod's blocks do not depend on theta_s: the min-average holds one per theta_p
 of its quadrature (codesign_pose.shared_blocks). The rod's min-max and the elastica's
-min-average of T_max on more than four cables run in two stages (LEXICOGRAPHIC). The poses' physics is codesign_pose.py's. Every limit of neckopt/limits.py is a
-constraint at the poses in the active set: tensions in [tension_min, tension_max]; the clearance
+min-average of T_max on more than four cables run in two stages (LEXICOGRAPHIC). The poses'
+physics is codesign_pose.py's. Every limit of neckopt/limits.py is a constraint at the poses in
+the active set: tensions in [tension_min, tension_max]; the clearance
 at codesign_pose.SAMPLES + 1 points of the centreline per cable (the points' distance to the
 segment, with CLEARANCE_ALLOWANCE for the curve between them); the Wahl-corrected stress and the
 gap between coils on both sides of the bend (in 3D: the bending moment's magnitude) at the same
@@ -35,7 +36,8 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 `design.spring_index_bounds`. The active set is found by the exchange method: after each solve the
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
-the NLP. The cable-cable distance is a semi-infinite constraint too: where the check grid finds
+the NLP; a worst pose held already (design.is_held) that the production still finds above the
+NLP's value or outside a limit ends the co-design failed, naming it. The cable-cable distance is a semi-infinite constraint too: where the check grid finds
 two cables closer than `limits.cable_diameter`, the closest pair at its closest pose joins the
 set with the closest points' parameters (s, t), and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
 CABLE_ALLOWANCE there, the points fixed. At fixed points the distance is an upper bound of the
@@ -371,7 +373,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     # Ties (the tensions depend on the spring only through F2 and beta: a family of springs is
     # equally good) are broken by the least spring wire volume, weighted (c = (1, TIE_BREAK)) so
     # as to move the objective by at most ~TIE_BREAK N: a unique optimum, which IPOPT finds far
-    # more reliably; the rod's min-max changes c between its stages (LEXICOGRAPHIC).
+    # more reliably; the lexicographic co-designs change c between their stages (LEXICOGRAPHIC).
     v, _ = _design_expressions(mech, sp_, x)
     f = c[0] * f + c[1] * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": ca.vertcat(P, c), "f": f, "g": ca.vertcat(*g)}
