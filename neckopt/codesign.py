@@ -513,10 +513,14 @@ def _worst_poses(mech, sols, meas, T, objective, active, value):
     if (~sols.success).any():
         add.append(int(np.flatnonzero(~sols.success)[0]))
     held = [k for k in dict.fromkeys(add) if is_held(_pose(sols, k), active)]
-    dispute = next((f"the check's worst pose theta_s {math.degrees(sols.theta_s[k]):.6g} deg, theta_p "
-                    f"{math.degrees(sols.theta_p[k]):.6g} deg is held already, with {why[k]}: the NLP's block "
-                    "and the production solve disagree there" for k in held if k in why), "")
+    dispute = next((_dispute("the check", *_pose(sols, k), why[k]) for k in held if k in why), "")
     return unheld([_pose(sols, k) for k in add], active), dispute
+
+
+def _dispute(who: str, theta_s: float, theta_p: float, why: str) -> str:
+    """Why the exchange cannot go on: `who`'s worst pose is held already, yet `why` there."""
+    return (f"{who}'s worst pose theta_s {math.degrees(theta_s):.6g} deg, theta_p {math.degrees(theta_p):.6g} deg "
+            f"is held already, with {why}: the NLP's block and the production solve disagree there")
 
 
 def _lost_pose(sols, active) -> str:
@@ -850,10 +854,8 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             continuous_value = continuous[0]
             if continuous[0] > value * (1 + 1e-7) + 1e-9:
                 if is_held(continuous[1:], active):
-                    dispute = (f"the continuous search's worst pose theta_s {math.degrees(continuous[1]):.6g} deg, "
-                               f"theta_p {math.degrees(continuous[2]):.6g} deg is held already, with "
-                               f"{continuous[0]:.9g} N there, above the NLP's {value:.9g} N: the NLP's block and "
-                               "the production solve disagree there")
+                    dispute = _dispute("the continuous search", *continuous[1:],
+                                       f"{continuous[0]:.9g} N there, above the NLP's {value:.9g} N")
                 else:
                     new.append(continuous[1:])
                     seen = max(seen, continuous[0])
