@@ -37,9 +37,10 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
 the NLP; a worst pose held already (design.is_held) that the production still finds above the
-NLP's value or outside a limit ends the co-design failed, naming it. The cable-cable distance is a semi-infinite constraint too: where the check grid finds
-two cables closer than `limits.cable_diameter`, the closest pair at its closest pose joins the
-set with the closest points' parameters (s, t), and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
+NLP's value or outside a limit ends the co-design failed, naming it. The cable-cable distance is
+a semi-infinite constraint too: where the check grid finds two cables closer than
+`limits.cable_diameter`, the closest pair at its closest pose joins the set with the closest
+points' parameters (s, t), and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
 CABLE_ALLOWANCE there, the points fixed. At fixed points the distance is an upper bound of the
 segments' (smooth in the design, where the closest points' clamps and the parallel cables of the
 straight spine are not), tight to second order in the design's step, so the rounds converge as
@@ -529,7 +530,7 @@ def _lost_pose(sols, active) -> str:
     between the nodes only the production checks), else ''. The first unsolved pose is the one
     _worst_poses adds; once held, adding it again would change nothing."""
     lost = np.flatnonzero(~sols.success)
-    if not len(lost) or _pose(sols, lost[0]) not in active:
+    if not len(lost) or not is_held(_pose(sols, lost[0]), active):
         return ""
     k = int(lost[0])
     why = sols.messages[k] if sols.messages and sols.messages[k] else str(sols.status[k])
