@@ -112,6 +112,10 @@ _ROD_MINMAX = {"ipopt.mu_strategy": "adaptive"}
 #: tie-break IPOPT crawled (hex60_codesign: its 500 iterations, the dual infeasibility stuck at
 #: 5e-3 with the adaptive barrier and with mu_init 0.1 alike), without it the same NLP solved
 #: (~300 iterations); its second stage caps the objective (the levels' quadrature) by a row.
+#: The linear spine's one stage, where IPOPT fails it, runs again in two (_codesign): its optimum
+#: set is as flat (hex60_codesign with tension_min = 5 N, min-max T_max: at mu = 1e-5 the one stage
+#: stood at its optimum, 1.7e-5 from feasible; the barrier's drop to 1e-11 lost it and its 500
+#: iterations ran out; at tension_min = 0, 2 and 8 N it solved, and the two stages at 5 N).
 LEXICOGRAPHIC = ((1.0, 0.0), (1e-3, 1.0))
 #: The straight spine (theta_s, theta_p), held by the rod's min-max from its first round: bending
 #: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
@@ -300,7 +304,8 @@ def lexicographic(mech: Mechanism, objective: str, measure: str, model: str) -> 
 
 @functools.lru_cache(maxsize=8)
 def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: int, n_con: int,
-             n_spine: int, n_cable: int, model: str = "linear", share: tuple | None = None) -> _Problem:
+             n_spine: int, n_cable: int, model: str = "linear", share: tuple | None = None,
+             capped: bool = False) -> _Problem:
     """The co-design NLP. x = (scaled free variables, levels, blocks): z (min-max) or u_k >= T_ik
     per objective node (average of T_max), then each pose's block (the elastica's unknowns, held
     to its equations; none on the linear spine), slot by slot in the order of p -- the objective
@@ -311,8 +316,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     hold only where the check grid finds a spine limit at its worst), then (theta_s, theta_p, on,
     pair[6], s, t) of the n_cable slots of the cable-cable distance, then the weights c of the
     objective and of the wire volume; a slot with on = 0 is switched off (its block still solves
-    its pose). A lexicographic min-average's last row is its objective, whose upper bound caps it
-    in the second stage (_Problem.cap_row)."""
+    its pose). A `capped` min-average's last row is its objective, whose upper bound caps it in the
+    second stage of a lexicographic co-design (_Problem.cap_row)."""
     node, block, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
     nw = block_size(mech, model)
     own = share is None or tuple(share) == tuple(range(n_obj))        # a block per node
@@ -367,7 +372,6 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     add(eqs, 0.0, 0.0)
     lo_c, hi_c = mech.spring_index_bounds
     add(glob(x), np.array([0.0, lo_c, 1e-3, 0.0]), np.array([np.inf, hi_c, 1.0, np.inf]))
-    capped = objective == "average" and lexicographic(mech, objective, measure, model)
     if capped:
         add(f, -np.inf, np.inf)
     X = ca.vertcat(x, z, *(ca.vec(Wi) for Wi in W))
@@ -379,7 +383,8 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     f = c[0] * f + c[1] * _wire_volume(v) / _wire_volume(start_values(mech))
     nlp = {"x": X, "p": ca.vertcat(P, c), "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
-            + ("" if model == "linear" else f"_{model}") + ("" if own else f"_shared{n_blk}"))
+            + ("" if model == "linear" else f"_{model}") + ("" if own else f"_shared{n_blk}")
+            + ("_capped" if capped else ""))
     opts = {**_IPOPT, **({} if mech.is_paper_layout else _GENERAL),
             # The rod's Hessian stays a graph of its step's calls: expanded, each slot would inline
             # the RK4 integration's second derivatives (codesign_pose).
@@ -738,7 +743,23 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
 
 def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str,
               start: dict) -> CodesignResult:
-    """codesign from the design `start` (co-design variables; clipped to the bounds)."""
+    """codesign from the design `start` (co-design variables; clipped to the bounds): in two stages
+    where lexicographic, else in one -- and on the linear spine, where IPOPT fails that one stage,
+    again in two (LEXICOGRAPHIC's note)."""
+    two = lexicographic(mech, objective, measure, model)
+    res = _exchange(mech, objective, measure, max_rounds, model, start, two)
+    if two or model != "linear" or not res.message.startswith("IPOPT: "):
+        return res
+    again = _exchange(mech, objective, measure, max_rounds, model, start, True)
+    return dataclasses.replace(again, iterations=res.iterations + again.iterations,
+                               seconds=round(res.seconds + again.seconds, 3),
+                               message=f"{again.message} (in two stages, LEXICOGRAPHIC: the one stage failed, "
+                                       f"{res.message})")
+
+
+def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str, start: dict,
+              two_stage: bool) -> CodesignResult:
+    """The exchange method from `start`, in two stages (LEXICOGRAPHIC) or one (c = (1, TIE_BREAK))."""
     from .design import rotation_order
     t_start = time.perf_counter()
     sp_ = space(mech)
@@ -773,7 +794,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     n_pairs = len(pairs(mech.n_cables))
     box = block_box(mech, model)
     prob = _problem(mech, sp_, objective, measure, len(qs), CAPACITY, SPINE_SLOTS, n_cable, model,
-                    tuple(int(j) for j in share))
+                    tuple(int(j) for j in share), two_stage and objective == "average")
     rounds, status, message = 0, "failed", ""
     levels = np.full(prob.n_levels, 10.0 * float(mech.spring.rate * (mech.spring.free_length - mech.t0)))
     blocks = _Blocks(_slot_functions(mech, sp_, objective, measure, model)[6], block_size(mech, model),
@@ -787,7 +808,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     # Two stages where lexicographic: the objective, then the least wire volume with the objective
     # capped at that value + TIE_BREAK (the min-max's level by its bound, the min-average by its
     # row); elsewhere the tie-break rides along.
-    stages = list(LEXICOGRAPHIC) if lexicographic(mech, objective, measure, model) else [(1.0, TIE_BREAK)]
+    stages = list(LEXICOGRAPHIC) if two_stage else [(1.0, TIE_BREAK)]
     weight, cap, settled = stages.pop(0), math.inf, None
 
     def slots(poses, n):

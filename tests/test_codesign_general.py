@@ -3,6 +3,7 @@
 exact derivatives, and the optima against design.py's general design and an independent search."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -258,3 +259,54 @@ def test_cli_codesigns_a_general_layout_under_its_own_distribution(capsys, tri_o
     code, out, err = run(capsys, "design", config, "--objective", "minmax", "--measure", "max",
                          "--distribution", "planar")
     assert code == 2 and "min-norm" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_failed_one_stage_is_run_again_in_two_stages(tmp_path_factory):
+    """Six cables with tension_min = 5 N: IPOPT loses the one-stage NLP on its flat set of optimal
+    springs (its 500 iterations, LEXICOGRAPHIC's note), and the co-design runs again in two stages.
+    The answer is the tension_min = 0 optimum's: the lower limit's set of designs is within the
+    other's, and that optimum's least tension (the production solve on the check grid) is above
+    5 N, so it is in both -- the two optima agree to the tie-break's allowance."""
+    free = codesign.codesign(_codesign_config(tmp_path_factory, "hex60"), "minmax", "max")
+    mech = _codesign_config(tmp_path_factory, "hex60", tension_min=5.0)
+    res = codesign.codesign(mech, "minmax", "max")
+    assert free.success and res.success, (free.message, res.message)
+    assert "in two stages, LEXICOGRAPHIC: the one stage failed, IPOPT: " in res.message
+    for r in (free, res):
+        at = codesign.mechanism_of(mech, r.variables, True)
+        sols = statics.solve_poses(at, *general_check_grid(at))
+        assert np.nanmin(sols.tensions) > 5.0 + 1.0
+        assert limits_at(at, "linear", None, at.base_radius, at.platform_radius)["binding_limits"] == []
+        kind = general_kind(at, "linear", None)[1]
+        assert general_minmax_value(at, "max", "linear", kind, at.base_radius,
+                                    at.platform_radius) == pytest.approx(r.value, rel=1e-8)
+    assert free.value - 1e-8 <= res.value <= free.value + codesign.TIE_BREAK + 1e-8
+
+
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    message: str
+    iterations: int = 10
+    seconds: float = 1.0
+
+
+@pytest.mark.parametrize("model, first, rescued", [
+    ("linear", "IPOPT: failed (Maximum_Iterations_Exceeded) in round 3", True),
+    ("linear", "the exchange method did not settle in 20 rounds", False),
+    ("elastica", "IPOPT: failed (Maximum_Iterations_Exceeded) in round 1", False)])
+def test_only_the_linear_spines_ipopt_failure_is_run_again(monkeypatch, mech, model, first, rescued):
+    """The rescue of a failed one stage: the linear spine's IPOPT failures only (a dispute or an
+    unsettled exchange would fail again; the other spines' NLPs cost minutes), its iterations and
+    seconds added, the first failure named."""
+    calls = []
+
+    def exchange(mech_, objective, measure, max_rounds, model_, start, two_stage):
+        calls.append(two_stage)
+        return _Run("solved in two" if two_stage else first)
+    monkeypatch.setattr(codesign, "_exchange", exchange)
+    res = codesign._codesign(mech, "minmax", "max", 20, model, codesign.start_values(mech))
+    assert calls == ([False, True] if rescued else [False])
+    if rescued:
+        assert res == _Run(f"solved in two (in two stages, LEXICOGRAPHIC: the one stage failed, {first})", 20, 2.0)
+    else:
+        assert res == _Run(first)
