@@ -310,3 +310,20 @@ def test_only_the_linear_spines_ipopt_failure_is_run_again(monkeypatch, mech, mo
         assert res == _Run(f"solved in two (in two stages, LEXICOGRAPHIC: the one stage failed, {first})", 20, 2.0)
     else:
         assert res == _Run(first)
+
+
+def test_the_rescues_two_stage_average_caps_the_one_stages_value(mech):
+    """The rescue's min-average (its NLP with the cap row, _Problem.cap_row, otherwise only the
+    elastica's): from the config's start, its first stage is the one stage's average of T_max
+    (to 1e-9 N), its second within TIE_BREAK of it, at no more wire volume than the one stage's
+    tie-broken design."""
+    start = codesign.start_values(mech)
+    one = codesign._exchange(mech, "average", "max", 20, "linear", start, False)
+    two = codesign._exchange(mech, "average", "max", 20, "linear", start, True)
+    assert one.success and two.success, (one.message, two.message)
+    first = float(two.message.split("(rounds 1-")[1].split(": ")[1].split(" N)")[0])
+    assert first == pytest.approx(one.value, abs=1e-8)
+    assert one.value - 1e-8 <= two.value <= one.value + codesign.TIE_BREAK + 1e-8
+    assert codesign._wire_volume(two.variables) <= codesign._wire_volume(one.variables) * (1 + 1e-9)
+    assert codesign._check(mech, codesign.space(mech), two.variables, "average", "max", "linear")[3] == pytest.approx(
+        two.value, rel=1e-9)
