@@ -9,7 +9,7 @@ from neckopt import solve_poses
 from neckopt.cli import main
 from neckopt.config import Limits
 from neckopt.design import (average_objective, average_problem, average_value, design, minmax_objective,
-                            quadrature, scan, tensions_at)
+                            quadrature, tensions_at)
 
 from conftest import ROOT
 
