@@ -117,6 +117,8 @@ _ROD_MINMAX = {"ipopt.mu_strategy": "adaptive"}
 #: stood at its optimum, 1.7e-5 from feasible; the barrier's drop to 1e-11 lost it and its 500
 #: iterations ran out; at tension_min = 0, 2 and 8 N it solved, and the two stages at 5 N).
 LEXICOGRAPHIC = ((1.0, 0.0), (1e-3, 1.0))
+#: How the message of an exchange that IPOPT failed begins (the rescue's test).
+IPOPT_FAILED = "IPOPT: "
 #: The straight spine (theta_s, theta_p), held by the rod's min-max from its first round: bending
 #: relieves the rod's compression (its ends t0 apart, its arc longer), so its worst pose can be the
 #: straight one, which the check grid (theta_p > 0) leaves out.
@@ -714,6 +716,8 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
         on three cables and on the paper's layout under its planar distribution; started
         likewise; its min-max in two stages, LEXICOGRAPHIC).
+    The linear spine runs in one stage (the tie-break along) and, where IPOPT fails it, again in
+    two (LEXICOGRAPHIC), the message naming the first failure.
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
     (the linear spine) also from the radii of design.py's general design at the config's spring (the general
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
@@ -748,7 +752,7 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     again in two (LEXICOGRAPHIC's note)."""
     two = lexicographic(mech, objective, measure, model)
     res = _exchange(mech, objective, measure, max_rounds, model, start, two)
-    if two or model != "linear" or not res.message.startswith("IPOPT: "):
+    if two or model != "linear" or not res.message.startswith(IPOPT_FAILED):
         return res
     again = _exchange(mech, objective, measure, max_rounds, model, start, True)
     return dataclasses.replace(again, iterations=res.iterations + again.iterations,
@@ -859,7 +863,7 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         values = sp_.values(x[:len(x0)] * scale)
         value = (float(sol["f"]) - weight[1] * _wire_volume(values) / _wire_volume(start_values(mech))) / weight[0]
         if status not in ("solved", "acceptable"):
-            message = f"IPOPT: {status} in round {rounds}" + (
+            message = f"{IPOPT_FAILED}{status} in round {rounds}" + (
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
