@@ -141,6 +141,12 @@ def test_anchors_only_is_the_general_radii_design(layout, objective):
         assert res.variables["platform_radius"] == pytest.approx(ref.b, abs=2e-6)
 
 
+def _minmax_max(at) -> float:
+    """design.py's general min-max of T_max at the design `at` (its check grid and local search)."""
+    kind = general_kind(at, "linear", None)[1]
+    return general_minmax_value(at, "max", "linear", kind, at.base_radius, at.platform_radius)
+
+
 def _feasible(mech, values):
     """An independent evaluation: the production solve on the general check grid, the limits by
     limits.margins, the pose-free limits by hand, the min-max by design.py's general search."""
@@ -165,9 +171,7 @@ def test_codesign_meets_every_limit__and_no_feasible_neighbour_is_better(tri, tr
     assert ok
     assert opt.limits["binding_limits"] == []
     assert {"shear_stress", "min_compression"} <= set(opt.active_constraints)
-    kind = general_kind(at, "linear", None)[1]
-    assert general_minmax_value(at, "max", "linear", kind, at.base_radius, at.platform_radius) == pytest.approx(
-        opt.value, rel=1e-7)
+    assert _minmax_max(at) == pytest.approx(opt.value, rel=1e-7)
     rng = np.random.default_rng(5)
     sp_ = codesign.space(tri)
     tried = 0
@@ -175,8 +179,7 @@ def test_codesign_meets_every_limit__and_no_feasible_neighbour_is_better(tri, tr
         at, ok = _feasible(tri, v)
         if ok:
             tried += 1
-            assert general_minmax_value(at, "max", "linear", kind, at.base_radius,
-                                        at.platform_radius) >= opt.value * (1 - 1e-6)
+            assert _minmax_max(at) >= opt.value * (1 - 1e-6)
     assert tried >= 4
 
 
@@ -277,9 +280,7 @@ def test_a_failed_one_stage_is_run_again_in_two_stages(tmp_path_factory):
         sols = statics.solve_poses(at, *general_check_grid(at))
         assert np.nanmin(sols.tensions) > 5.0 + 1.0
         assert limits_at(at, "linear", None, at.base_radius, at.platform_radius)["binding_limits"] == []
-        kind = general_kind(at, "linear", None)[1]
-        assert general_minmax_value(at, "max", "linear", kind, at.base_radius,
-                                    at.platform_radius) == pytest.approx(r.value, rel=1e-8)
+        assert _minmax_max(at) == pytest.approx(r.value, rel=1e-8)
     assert free.value - 1e-8 <= res.value <= free.value + codesign.TIE_BREAK + 1e-8
 
 
@@ -315,7 +316,7 @@ def test_only_the_linear_spines_ipopt_failure_is_run_again(monkeypatch, mech, mo
 def test_the_rescues_two_stage_average_caps_the_one_stages_value(mech):
     """The rescue's min-average (its NLP with the cap row, _Problem.cap_row, otherwise only the
     elastica's): from the config's start, its first stage is the one stage's average of T_max
-    (to 1e-9 N), its second within TIE_BREAK of it, at no more wire volume than the one stage's
+    (to 1e-8 N), its second within TIE_BREAK of it, at no more wire volume than the one stage's
     tie-broken design."""
     start = codesign.start_values(mech)
     one = codesign._exchange(mech, "average", "max", 20, "linear", start, False)
