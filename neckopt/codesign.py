@@ -90,13 +90,19 @@ JIT = False
 ROD_JIT = True
 OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
-#: planar distribution exists, the rod on three cables and on the paper's layout (check_options).
+#: planar distribution exists, the rod's min-average on every layout and its min-max on three
+#: cables and on the paper's layout (check_options).
 MODELS = ("linear", "elastica", "rod")
-#: Why the rod's co-design is not offered on redundant layouts other than the paper's.
-ROD_KKT = ("not offered: its blocks are the min-norm's KKT system through the rod's integration (third "
-           "derivatives of the RK4 steps in the NLP's Hessian); tried once (configs/hex60_codesign.yaml, the "
-           "min-average T_sum: solved in one round, 53.400988 N, the production's quadrature) it took 15 min with "
-           "its compile, too long to test")
+#: Why the rod's min-max is not offered on redundant layouts other than the paper's. There its
+#: blocks are the min-norm's KKT system through the rod's integration: the NLP's Hessian holds
+#: third derivatives of the RK4 steps (C of 31-38 MB, ~7 min to compile at hex60_codesign). Its
+#: min-average solves (53.400988 N of T_sum at hex60_codesign in one round, 200 iterations with
+#: the linear start's, ~6 min warm and ~13 min cold, other runs beside it; tested with the rod in
+#: 10 steps).
+ROD_KKT = ("not offered: on redundant layouts the rod's blocks are the min-norm's KKT system through its "
+           "integration, and its min-max there was not brought to converge in a testable time "
+           "(hex60_codesign, T_max: a limited-memory Hessian failed it, Restoration_Failed; the exact one had not "
+           "ended after 22 min, 6 of them its compile)")
 #: The rod's min-max: IPOPT's adaptive barrier (with the monotone one the warm and the cold starts
 #: of the exchange's 2nd round ran to 500 iterations through restoration phases at tri120 and the
 #: prototype, where the rod's worst pose moves from the largest bend to a small one).
@@ -672,8 +678,9 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     layout's default) on this layout: the linear spine everywhere under the layout's default
     distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
     with its limits not binding); the elastica under the planar distribution, on the paper's
-    layout and on the others where planar exists (general.planar_exists); the rod on three cables
-    and on the paper's layout under its planar distribution (ROD_KKT)."""
+    layout and on the others where planar exists (general.planar_exists); the rod's min-average on
+    every layout (the paper's under its planar distribution), its min-max on three cables and on
+    the paper's layout (ROD_KKT); `objective` None is codesign's default, the min-max."""
     from .distribution import default_distribution
     from .general import planar_exists
     model = model or "linear"
@@ -689,9 +696,10 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
             raise InputError(f"distribution {distribution!r}: the elastica's co-design runs under the planar "
                              "distribution only")
         return
-    if model == "rod" and mech.n_cables > 3 and not mech.is_paper_layout:
-        raise InputError(f"model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; the rod's co-design runs "
-                         "on three cables and on the paper's layout (square blocks); use model 'linear'")
+    if model == "rod" and (objective or "minmax") == "minmax" and mech.n_cables > 3 and not mech.is_paper_layout:
+        raise InputError(f"objective 'minmax', model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; "
+                         "the rod's min-max runs on three cables and on the paper's layout (square blocks); use "
+                         "objective 'average' or model 'linear'")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
@@ -713,9 +721,10 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
         iterations and seconds the result includes, not its rounds; its min-average of T_max on
         more than four cables in two stages, LEXICOGRAPHIC), or "rod" (each pose a block
-        of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic:
-        on three cables and on the paper's layout under its planar distribution; started
-        likewise; its min-max in two stages, LEXICOGRAPHIC).
+        of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic
+        (on more than three cables off the paper's layout with the min-norm's KKT system; on
+        the paper's layout under its planar distribution); started likewise; its min-max in two
+        stages, LEXICOGRAPHIC, on three cables and the paper's layout only, ROD_KKT).
     The linear spine runs in one stage (the tie-break along) and, where IPOPT fails it, again in
     two (LEXICOGRAPHIC), the message naming the first failure.
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout

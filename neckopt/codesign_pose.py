@@ -12,9 +12,10 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
   which is the production min-norm wherever that solution is within the limits (distribution.py);
   a design where the limits would have to bind somewhere is outside the NLP's set (a bilevel
   problem it does not solve).
-* Three cables off the paper's layout, rod: a block w = zeta = (p_x, p_y, psi, F_x, F_y, F2,
-  M_x, M_y, M_z, T) held to general.py's rod equations (the balance and the six tip conditions of
-  rod.py's RK4 integration, rod.integrate_spring: the spring as inputs), square; started by
+* Any other layout, rod: a block w = zeta = (p_x, p_y, psi, F_x, F_y, F2, M_x, M_y, M_z, T) held
+  to general.py's rod equations (the balance and the six tip conditions of rod.py's RK4
+  integration, rod.integrate_spring: the spring as inputs) -- square for three cables, for N > 3
+  with the min-norm's KKT system as the linear spine's, w = (zeta, lambda); started by
   Newton from the linear block's solution, continued in theta_p; its limits at limits.py's points of the rod
   (the step ends and cubic Hermite points between them), its own local compression in the gap.
 * The paper's layout, rod: a block w = zeta_p = (s0, F1, F2, M, S, delta) of its planar

@@ -1,5 +1,5 @@
-"""Co-design with the rod (issue 14), on three cables and on the paper's layout under its planar
-distribution: the rod's pose blocks with the spring symbolic against the production rod and
+"""Co-design with the rod (issue 14), on three cables, on the paper's layout under its planar
+distribution and (the min-average) on six: the rod's pose blocks with the spring symbolic against the production rod and
 limits.py, exact derivatives, the optimum judged by the production rod and an independent search,
 and what is not offered refused."""
 from __future__ import annotations
@@ -34,6 +34,15 @@ def paper():
 
 
 @pytest.fixture(scope="module")
+def hex6():
+    """configs/hex60_codesign.yaml -- six cables off the paper's layout, where the rod's blocks are
+    the min-norm's KKT system through its integration -- with the rod in 10 steps (its 40 would
+    make the co-design below ~4x slower); the NLP's blocks and the production rod that judges them
+    integrate alike."""
+    return neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml").replace(rod_nodes=10)
+
+
+@pytest.fixture(scope="module")
 def tri_rod_optimum(tri):
     """The min-average T_max co-design under the rod (the general quadrature's 32 x 8 nodes)."""
     res = codesign.codesign(tri, "average", "max", model="rod")
@@ -53,7 +62,7 @@ def _rod_block(mech):
     return (codesign_pose.paper_rod_block(mech) if mech.is_paper_layout else codesign_pose.general_block(mech, "rod"))[0]
 
 
-@pytest.mark.parametrize("layout", ["tri", "paper"])
+@pytest.mark.parametrize("layout", ["tri", "paper", "hex6"])
 @pytest.mark.parametrize("scale", [1.0, 0.8])
 def test_block__solved__is_the_production_rod_and_its_limits(request, layout, scale):
     """At the config's design and at a smaller one (radii, wire and coil radius x 0.8: another
@@ -120,7 +129,7 @@ def test_node_tensions_from_the_block_alone_are_the_slot_s(request, layout):
         np.testing.assert_allclose(T_node, T_slot, rtol=1e-12, atol=1e-12 * np.abs(T_slot).max())
 
 
-@pytest.mark.parametrize("layout, size, n_pairs", [("tri", 9 + 3, 3), ("paper", 6, 6)])
+@pytest.mark.parametrize("layout, size, n_pairs", [("tri", 9 + 3, 3), ("paper", 6, 6), ("hex6", 9 + 6 + 12, 15)])
 def test_constraint_jacobian_matches_finite_differences(request, layout, size, n_pairs):
     """Every row's derivatives in the design x and the rod block w by central differences (the
     block perturbed off its solution: any point will do)."""
@@ -216,15 +225,37 @@ def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request,
     assert res.limits["binding_limits"] == []
 
 
-def test_rod_on_redundant_layouts_other_than_the_paper_s__refused(tri, paper):
-    """On more than three cables off the paper's layout the rod's blocks are a KKT system through
-    the integration (codesign.ROD_KKT): one line before any computation, by the API and the CLI's
-    check; three cables and the paper's layout pass it."""
-    hex60 = neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml")
-    with pytest.raises(InputError, match="model 'rod' on hex60_codesign .6 cables.: not offered"):
-        codesign.codesign(hex60, "average", "max", model="rod")
-    with pytest.raises(InputError, match="not offered"):
-        api.codesign_check(hex60, "rod", None)
+def test_rod_min_average_on_six_cables__judged_by_the_production_rod(hex6):
+    """Six cables off the paper's layout, where each pose's block is the min-norm's KKT system
+    through the rod's integration: the min-average T_sum co-design under the rod meets every limit
+    on the check grid and its value is the production rod's quadrature at its design (1e-9). The
+    linear co-design's design (its start) is not feasible under the rod: its spring, compressed
+    1 mm at t0, loses that as the rod bends, and its min-norm tensions fall below zero. (No random
+    neighbours here: the NLP's set is the min-norm's tensions without their limits held within
+    them, which _judged's production check does not tell -- it bounds them where they are not --
+    and its check grid costs ~1 min a design.)"""
+    res = codesign.codesign(hex6, "average", "sum", model="rod")
+    assert res.success, res.message
+    assert res.model == "rod" and res.objective == "average"
+    value, ok = _judged(hex6, res.variables, "sum")
+    assert ok and value == pytest.approx(res.value, rel=1e-9)
+    assert res.limits["binding_limits"] == []
+    linear = codesign.codesign(hex6, "average", "sum")
+    assert linear.success
+    assert linear.variables["free_length"] - hex6.t0 < 1.1e-3 and not _judged(hex6, linear.variables, "sum")[1]
+
+
+def test_rod_min_max_on_redundant_layouts_other_than_the_paper_s__refused(hex6, tri, paper):
+    """The rod's min-max on more than three cables off the paper's layout (codesign.ROD_KKT): one
+    line before any computation, by the API and the CLI's check (the objective None is the
+    min-max, codesign's default); its min-average there, and both on three cables and the
+    paper's layout, pass it."""
+    with pytest.raises(InputError, match="objective 'minmax', model 'rod' on hex60_codesign .6 cables.: not offered"):
+        codesign.codesign(hex6, "minmax", "max", model="rod")
+    for objective in ("minmax", None):
+        with pytest.raises(InputError, match="not offered"):
+            api.codesign_check(hex6, "rod", None, objective)
+    api.codesign_check(hex6, "rod", None, "average", "sum")
     for mech in (tri, paper):
         for objective in codesign.OBJECTIVES:
             api.codesign_check(mech, "rod", None, objective, "sum")
