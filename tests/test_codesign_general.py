@@ -233,17 +233,18 @@ def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
 
 def test_other_spines_on_general_layouts_are_refused(mech):
     """The elastica (the planar graph form) where the planar distribution does not exist -- three
-    cables; on six it runs (tests/test_codesign_planar.py); the rod on three cables (and the
-    paper's layout, tests/test_codesign_rod.py) only; an unknown spine everywhere."""
+    cables; on six it runs (tests/test_codesign_planar.py); the rod's min-max on three cables (and
+    the paper's layout) only, its min-average everywhere (tests/test_codesign_rod.py); an unknown
+    spine everywhere."""
     if mech.n_cables == 3:
         with pytest.raises(InputError, match="planar distribution, which does not exist"):
             codesign.codesign(mech, "minmax", "max", model="elastica")
         codesign.check_options(mech, "rod", None)
     else:
         codesign.check_options(mech, "elastica", None)
-        for objective in ("average", "minmax"):          # the cable count is named first
-            with pytest.raises(InputError, match="model 'rod'.*three cables"):
-                codesign.codesign(mech, objective, "max", model="rod")
+        codesign.check_options(mech, "rod", None, "average", "max")
+        with pytest.raises(InputError, match="objective 'minmax', model 'rod'.*three cables"):
+            codesign.codesign(mech, "minmax", "max", model="rod")
     with pytest.raises(InputError, match="spines"):
         codesign.codesign(mech, "minmax", "max", model="shooting")
 
