@@ -1,7 +1,7 @@
 """Co-design with the rod (issue 14), on three cables, on the paper's layout under its planar
-distribution and (the min-average) on six: the rod's pose blocks with the spring symbolic against the production rod and
-limits.py, exact derivatives, the optimum judged by the production rod and an independent search,
-and what is not offered refused."""
+distribution and (the min-average) on six: the rod's pose blocks with the spring symbolic
+against the production rod and limits.py, exact derivatives, the optimum judged by the
+production rod and an independent search, and what is not offered refused."""
 from __future__ import annotations
 
 import math
