@@ -1,4 +1,5 @@
 import math
+import os
 from pathlib import Path
 
 import pytest
@@ -135,9 +136,14 @@ def run(capsys, *argv):
 
 @pytest.fixture(autouse=True, scope="session")
 def _private_cache(tmp_path_factory):
-    """Compiled code goes to a cache of this test session's own, not the user's."""
+    """Compiled code goes to a cache of this test run's own, not the user's: one for all of
+    pytest-xdist's workers (the cache is safe for concurrent processes), so each library is
+    compiled once per run."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("NECKOPT_CACHE", str(tmp_path_factory.mktemp("neckopt_cache")))
+        mp.setenv("NECKOPT_CACHE", str(root / "neckopt_cache"))
         yield
 
 
