@@ -37,7 +37,11 @@ points (with STRESS_ALLOWANCE); the buckling margin; the spring index D / d with
 design is checked with the production solve and limits.margins on design.py's check grid, and the
 worst poses (the largest tension, each failing limit) join the set, until the grid agrees with
 the NLP; a worst pose held already (design.is_held) that the production still finds above the
-NLP's value or outside a limit ends the co-design failed, naming it. The cable-cable distance is
+NLP's value or outside a limit ends the co-design failed, naming it. A KKT block (the min-norm
+on more than three cables) holds its pose's pinned set, the cables the production's bounded
+min-norm keeps at a tension limit there at the current design (pinned_sets): so its tensions are
+the production's also where the limits bind, and the grid agrees only once every held pose's
+pinned set is the production's at the NLP's design. The cable-cable distance is
 a semi-infinite constraint too: where the check grid finds two cables closer than
 `limits.cable_diameter`, the closest pair at its closest pose joins the set with the closest
 points' parameters (s, t), and the NLP holds |P_i(s) - P_j(t)| >= cable_diameter +
@@ -62,7 +66,7 @@ import numpy as np
 
 from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
-                            init_block, pairs, pose_q, shared_blocks, state, tensions)
+                            init_block, pairs, pinned_size, pose_q, shared_blocks, state, tensions)
 from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
 from .design import is_held, unheld
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
@@ -81,6 +85,9 @@ CAPACITY = 24
 SPINE_SLOTS = 6
 #: Poses at which the NLP holds the cable-cable distance (rows at the check's closest points).
 CABLE_SLOTS = 6
+#: A cable whose production tension is this close to a tension limit (N) is pinned at it by its
+#: pose's KKT block (pinned_sets): limited_solve meets its limits to ~1e-11 N.
+PINNED_TOL = 1e-7
 #: The NLPs run in CasADi's VM: compiling them (gcc on a large generated Hessian) took over 10
 #: minutes, against ~15 s for the whole co-design in the VM.
 JIT = False
@@ -96,9 +103,9 @@ MODELS = ("linear", "elastica", "rod")
 #: Why the rod's min-max is not offered on redundant layouts other than the paper's. There its
 #: blocks are the min-norm's KKT system through the rod's integration: the NLP's Hessian holds
 #: third derivatives of the RK4 steps (C of 31-38 MB, ~7 min to compile at hex60_codesign). Its
-#: min-average solves (53.400988 N of T_sum at hex60_codesign in one round, 200 iterations with
-#: the linear start's, ~6 min warm and ~13 min cold, other runs beside it; tested with the rod in
-#: 10 steps).
+#: min-average solves (at hex60_codesign with the rod in 10 steps, as tested: 52.432588 N of
+#: T_sum in five rounds, its pinned sets growing to 11 cables; measured before pinned sets, with
+#: 40 steps: 53.400988 N in one round, ~6 min warm and ~13 min cold).
 ROD_KKT = ("not offered: on redundant layouts the rod's blocks are the min-norm's KKT system through its "
            "integration, and its min-max there was not brought to converge in a testable time "
            "(hex60_codesign, T_max: a limited-memory Hessian failed it, Restoration_Failed; the exact one had not "
@@ -242,29 +249,32 @@ def _design_expressions(mech: Mechanism, sp_: Space, x):
 def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, model: str = "linear"):
     """SX Functions (MX for the rod) of one pose, mapped over the NLP's poses, each with the
     pose's block w (the elastica's, the general layout's or the rod's unknowns,
-    codesign_pose.state; empty for the paper's linear closed form) as last input and, but for
-    `node`, its equations (= 0) as last output: `node` (x, q = (theta_s, theta_p, weight), u,
-    w) -> (objective term, rows <= 0: T_max's epigraph), from the tensions alone; `block` (x, q,
-    w) -> (rows <= 0: the elastica's physical branch, equations): an objective node's block (one
-    per theta_p where codesign_pose.shared_blocks); `slot` (x, q = (theta_s, theta_p, on), z,
-    w) -> (rows <= 0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium (the
-    elastica's branch); `spine` (x, q, w) -> rows >= 0: the spine's limits at every point;
-    `pairs` (x, q = (theta_s, theta_p, on, pair one-hot, s, t), w) -> row >= 0: a pair's distance
-    at its closest points (s, t); `glob` (x): pose-free limits; `init` (x, q) -> w: a block's
-    start (the linear solution and profile; Newton for the general block)."""
+    codesign_pose.state; empty for the paper's linear closed form) and, but for `node`, the
+    block's active set of the tension limits `pinned` (codesign_pose.pinned_size; empty but for the
+    general KKT blocks) as last inputs and, but for `node`, its equations (= 0) as last output:
+    `node` (x, q = (theta_s, theta_p, weight), u, w) -> (objective term, rows <= 0: T_max's
+    epigraph), from the tensions alone; `block` (x, q, w, pinned) -> (rows <= 0: the elastica's
+    physical branch, equations): an objective node's block (one per theta_p where
+    codesign_pose.shared_blocks); `slot` (x, q = (theta_s, theta_p, on), z, w, pinned) -> (rows <=
+    0, rows >= 0): the min-max epigraph, the tension limits, the equilibrium (the elastica's
+    branch); `spine` (x, q, w, pinned) -> rows >= 0: the spine's limits at every point; `pairs` (x,
+    q = (theta_s, theta_p, on, pair one-hot, s, t), w, pinned) -> row >= 0: a pair's distance at its
+    closest points (s, t); `glob` (x): pose-free limits; `init` (x, q, pinned) -> w: a block's start
+    (the linear solution and profile; Newton for the general block)."""
     nv = len(sp_.free)
     # The rod's blocks are MX (its integration one mapaccum call, codesign_pose): so are its slots.
     Sym = ca.MX if model == "rod" else ca.SX
     x = Sym.sym("x", nv)
     q = Sym.sym("q", 3)
     w = Sym.sym("w", block_size(mech, model))
+    pinned = Sym.sym("pinned", pinned_size(mech, model))
     v, consts = _design_expressions(mech, sp_, x)
     K, l0, h0, beta0, _ = consts
     lim = mech.limits
     F2 = K * (l0 - v["t0"])
     F2_ref = mech.spring.rate * (mech.spring.free_length - mech.t0)
     u = Sym.sym("u")
-    st = state(mech, model, v, consts, q[0], q[1], w)
+    st = state(mech, model, v, consts, q[0], q[1], w, pinned)
     T, eqs, disc = st.T, st.eqs, st.disc
     # The elastica's block holds the production's physical branch, s0 >= -BRANCH_TOL t0
     # (statics.on_branch; the closed form's root is on it by construction): as rows <= 0.
@@ -273,7 +283,7 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     T_node = tensions(mech, model, v, consts, q[0], q[1], w)
     node = ca.Function("node", [x, q, u, w], [q[2] * ca.sum2(T_node), Sym(0, 1)] if measure == "sum" else
                        [q[2] * u, (T_node.T - u) / 10.0])
-    block = ca.Function("block", [x, q, w], [branch, eqs])
+    block = ca.Function("block", [x, q, w, pinned], [branch, eqs])
     z = Sym.sym("z")
     upper = [((measure_T - z) if measure == "sum" else (T.T - z)) / 10.0] if objective == "minmax" else []
     if lim.tension_max is not None:
@@ -281,13 +291,13 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
     on = q[2]
     up = on * ca.vertcat(*upper) if upper else Sym(0, 1)
     lower = ca.vertcat((T.T - lim.tension_min) / 10.0, disc / (F2_ref * mech.platform_radius * mech.t0) ** 2, -branch)
-    slot = ca.Function("slot", [x, q, z, w], [up, on * lower, eqs])
-    spine = ca.Function("spine", [x, q, w], [on * ca.vertcat(st.spine(), -branch), eqs])
+    slot = ca.Function("slot", [x, q, z, w, pinned], [up, on * lower, eqs])
+    spine = ca.Function("spine", [x, q, w, pinned], [on * ca.vertcat(st.spine(), -branch), eqs])
     n_pairs = len(pairs(mech.n_cables))
     qc = Sym.sym("qc", 5 + n_pairs)
-    st_c = state(mech, model, v, consts, qc[0], qc[1], w)
-    pair_rows = ca.Function("pairs", [x, qc, w], [qc[2] * cable_pair(mech, st_c, qc[3:3 + n_pairs], qc[3 + n_pairs:]),
-                                                 st_c.eqs])
+    st_c = state(mech, model, v, consts, qc[0], qc[1], w, pinned)
+    pair_rows = ca.Function("pairs", [x, qc, w, pinned],
+                            [qc[2] * cable_pair(mech, st_c, qc[3:3 + n_pairs], qc[3 + n_pairs:]), st_c.eqs])
     # Pose-free limits: the buckling margin, the spring index, a compressed spring. (With the rod,
     # limits.margins takes each pose's own F2, below K (l0 - t0) where the cables bend it: the row
     # at K (l0 - t0) asks for more, and the check holds a fortiori.)
@@ -297,9 +307,9 @@ def _slot_functions(mech: Mechanism, sp_: Space, objective: str, measure: str, m
                                                  2 * v["coil_radius"] / v["wire_diameter"], (l0 - v["t0"]) / l0,
                                                  (F2 - mech.min_compression) / F2_ref)])
     # The start in MX: the general block's is a Newton rootfinder.
-    xm, qm = ca.MX.sym("x", nv), ca.MX.sym("q", 3)
+    xm, qm, hm = ca.MX.sym("x", nv), ca.MX.sym("q", 3), ca.MX.sym("pinned", pinned.numel())
     vm, consts_m = _design_expressions(mech, sp_, xm)
-    init = ca.Function("init", [xm, qm], [init_block(mech, model, pose_q(mech, vm, qm[0], qm[1]), consts_m)])
+    init = ca.Function("init", [xm, qm, hm], [init_block(mech, model, pose_q(mech, vm, qm[0], qm[1]), consts_m, hm)])
     return node, block, slot, spine, glob, pair_rows, init
 
 
@@ -325,9 +335,11 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     pair[6], s, t) of the n_cable slots of the cable-cable distance, then the weights c of the
     objective and of the wire volume; a slot with on = 0 is switched off (its block still solves
     its pose). A `capped` min-average's last row is its objective, whose upper bound caps it in the
-    second stage of a lexicographic co-design (_Problem.cap_row)."""
+    second stage of a lexicographic co-design (_Problem.cap_row). The blocks' active sets of the
+    tension limits (`pinned`, a column per block: the objective nodes', the constraint, spine and
+    cable slots') follow the slots in p, before c."""
     node, block, slot, spine, glob, pair_rows, _ = _slot_functions(mech, sp_, objective, measure, model)
-    nw = block_size(mech, model)
+    nw, nh = block_size(mech, model), pinned_size(mech, model)
     own = share is None or tuple(share) == tuple(range(n_obj))        # a block per node
     share = tuple(range(n_obj)) if share is None else tuple(share)
     n_blk = len(set(share))
@@ -336,6 +348,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     n_pose = 3 * (n_obj + n_con + n_spine)
     n_qc = pair_rows.size1_in(1)
     P = ca.MX.sym("p", n_pose + n_qc * n_cable)
+    H = [ca.MX.sym(f"pinned{i}", nh, k) for i, k in enumerate((n_blk, n_con, n_spine, n_cable))]
     c = ca.MX.sym("c", 2)               # the objective's and the wire volume's weights (_codesign)
     n_levels = 1 if objective == "minmax" else (n_obj if measure == "max" else 0)
     z = ca.MX.sym("z", n_levels)
@@ -358,22 +371,22 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
         f = ca.sum2(terms)
         if rows.numel():                # the epigraph of T_max
             add(rows, -np.inf, 0.0)
-        branch, eqs = block.map(n_blk)(ca.repmat(x, 1, n_blk), qo[:, lead], W[0])
+        branch, eqs = block.map(n_blk)(ca.repmat(x, 1, n_blk), qo[:, lead], W[0], H[0])
         if branch.numel():              # the elastica's branch
             add(branch, -np.inf, 0.0)
         add(eqs, 0.0, 0.0)
     qc = ca.reshape(P[3 * n_obj:3 * (n_obj + n_con)], n_con, 3).T
     qsp = ca.reshape(P[3 * (n_obj + n_con):n_pose], n_spine, 3).T
-    rows, eqs = spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp, W[2])
+    rows, eqs = spine.map(n_spine)(ca.repmat(x, 1, n_spine), qsp, W[2], H[2])
     add(rows, 0.0, np.inf, "spine")
     add(eqs, 0.0, 0.0)
     if n_cable:
         qca = ca.reshape(P[n_pose:], n_qc, n_cable)
-        rows, eqs = pair_rows.map(n_cable)(ca.repmat(x, 1, n_cable), qca, W[3])
+        rows, eqs = pair_rows.map(n_cable)(ca.repmat(x, 1, n_cable), qca, W[3], H[3])
         add(rows, 0.0, np.inf, "cable")
         add(eqs, 0.0, 0.0)
     zc = ca.repmat(z if objective == "minmax" else ca.MX(0), 1, n_con)
-    up, low, eqs = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc, W[1])
+    up, low, eqs = slot.map(n_con)(ca.repmat(x, 1, n_con), qc, zc, W[1], H[1])
     if up.numel():
         add(up, -np.inf, 0.0, "tension")
     add(low, 0.0, np.inf, "tension")
@@ -389,7 +402,7 @@ def _problem(mech: Mechanism, sp_: Space, objective: str, measure: str, n_obj: i
     # more reliably; the lexicographic co-designs change c between their stages (LEXICOGRAPHIC).
     v, _ = _design_expressions(mech, sp_, x)
     f = c[0] * f + c[1] * _wire_volume(v) / _wire_volume(start_values(mech))
-    nlp = {"x": X, "p": ca.vertcat(P, c), "f": f, "g": ca.vertcat(*g)}
+    nlp = {"x": X, "p": ca.vertcat(P, *(ca.vec(Hi) for Hi in H), c), "f": f, "g": ca.vertcat(*g)}
     name = (f"codesign_{objective}_{measure}_{n_obj}_{n_con}_{n_spine}_{n_cable}"
             + ("" if model == "linear" else f"_{model}") + ("" if own else f"_shared{n_blk}")
             + ("_capped" if capped else ""))
@@ -476,19 +489,17 @@ def nodes(mech: Mechanism, measure: str):
 
 
 def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
-    """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's,
-    except under min-norm on a redundant layout, whose blocks hold the least-norm tensions without
-    their limits (codesign_pose), the production's wherever those are within the limits (the
-    planar elastica's least sum T^2 is the production's as it is) -- and off the paper's layout
-    design.py's Newton tensions and blocks there (the worst-pose search's start; None on the
-    paper's layout, whose rod blocks hold the production's planar tensions: _continuous_worst
-    solves Newton's where the search needs them)."""
+    """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's
+    (under min-norm on a redundant layout the KKT blocks' with their pinned sets, pinned_sets) --
+    and off the paper's layout design.py's Newton tensions and blocks there (the worst-pose
+    search's start; None on the paper's layout, whose rod blocks hold the production's planar
+    tensions: _continuous_worst solves Newton's where the search needs them)."""
     from .design import general_kind, general_tensions
     if at.is_paper_layout:
         return sols.tensions, None
     kind = general_kind(at, model, None)[1]
     T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [at.base_radius], [at.platform_radius])
-    return (sols.tensions if kind.endswith("square") else T[0]), (T[0], W)
+    return sols.tensions, (T[0], W)
 
 
 def check_text(mech: Mechanism) -> str:
@@ -643,26 +654,30 @@ def _binding(mech, sp_, values, sols, tol=1e-6):
 
 class _Blocks:
     """The pose blocks of the NLP's slots (nw x k per family of slots: objective nodes, tension,
-    spine-limit and cable-distance slots), in the NLP's x after the design and the levels."""
+    spine-limit and cable-distance slots), in the NLP's x after the design and the levels, and
+    their active sets of the tension limits (nh x k: codesign_pose.pinned_size)."""
 
     def __init__(self, init: ca.Function, nw: int, sizes: tuple, box: np.ndarray):
         self.init, self.nw, self.box = init, nw, box
         self.W = [np.zeros((nw, k)) for k in sizes]
         self.poses = [np.full((2, k), np.nan) for k in sizes]
+        self.pinned = [np.zeros((init.size1_in(2), k)) for k in sizes]
         self.total = nw * sum(sizes)
 
-    def pack(self, head: np.ndarray, poses) -> np.ndarray:
+    def pack(self, head: np.ndarray, poses, pinned) -> np.ndarray:
         """head (the design and the levels) and the blocks; a slot whose pose (2 x k per family)
-        changed gets the start of `init` at the design in head."""
+        or active set (pinned, nh x k per family) changed gets the start of `init` at the design in
+        head."""
         xd = head[:self.init.size1_in(0)]
-        for W, seen, now in zip(self.W, self.poses, poses):
-            new = ~np.all(now == seen, axis=0)
+        for W, seen, now, was, pin in zip(self.W, self.poses, poses, self.pinned, pinned):
+            new = ~np.all(now == seen, axis=0) | ~np.all(pin == was, axis=0)
             if self.nw and new.any():
                 q = np.vstack([now[:, new], np.zeros(int(new.sum()))])
                 # within the blocks' bounds (a start Newton lost is IPOPT's to mend, not its to reject)
-                start = np.nan_to_num(np.array(self.init.map(int(new.sum()))(xd, q)))
+                start = np.nan_to_num(np.array(self.init.map(int(new.sum()))(xd, q, pin[:, new])))
                 W[:, new] = np.clip(start, -self.box[:, None], self.box[:, None])
             seen[:] = now
+            was[:] = pin
         return np.concatenate([head] + [W.T.ravel() for W in self.W])
 
     def unpack(self, tail: np.ndarray) -> None:
@@ -672,12 +687,35 @@ class _Blocks:
             at += W.size
 
 
+def pinned_sets(at: Mechanism, model: str, poses: np.ndarray, nh: int) -> np.ndarray:
+    """The production's active set of the tension limits at the poses (2 x k: theta_s, theta_p)
+    of the designed mechanism `at`, as codesign_pose.general_block's `pinned` (nh = 2N x k: side,
+    bound): side -1 (+1) where the cable's tension is at tension_min (tension_max) within
+    PINNED_TOL, else 0 -- every cable at a pose the production leaves unsolved or without a
+    distribution within the limits (its least-norm tensions, which the NLP's rows then move within
+    them: pinned at a limit they could leave the balance no solution); none for nh = 0."""
+    if nh == 0 or poses.shape[1] == 0:
+        return np.zeros((nh, poses.shape[1]))
+    from .statics import solve_poses
+    sols = solve_poses(at, poses[0], poses[1], model=model)
+    lim = at.limits
+    high = math.inf if lim.tension_max is None else lim.tension_max
+    within = sols.success & np.all((sols.tensions >= lim.tension_min - PINNED_TOL)
+                                   & (sols.tensions <= high + PINNED_TOL), axis=1)
+    T = np.where(within[:, None], sols.tensions, np.nan)
+    lo = T <= lim.tension_min + PINNED_TOL
+    hi = np.zeros_like(lo) if lim.tension_max is None else T >= lim.tension_max - PINNED_TOL
+    side = hi.astype(float) - lo
+    bound = np.where(lo, lim.tension_min, np.where(hi, high, 0.0))
+    return np.vstack([side.T, bound.T])
+
+
 def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None,
                   measure: str | None = None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
     layout's default) on this layout: the linear spine everywhere under the layout's default
-    distribution (the paper's planar one, SPEC 2; min-norm elsewhere, whose tensions the NLP holds
-    with its limits not binding); the elastica under the planar distribution, on the paper's
+    distribution (the paper's planar one, SPEC 2; min-norm elsewhere, its blocks with their pinned
+    sets, pinned_sets); the elastica under the planar distribution, on the paper's
     layout and on the others where planar exists (general.planar_exists); the rod's min-average on
     every layout (the paper's under its planar distribution), its min-max on three cables and on
     the paper's layout (ROD_KKT); `objective` None is codesign's default, the min-max."""
@@ -818,6 +856,19 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     values = sp_.values(x0 * scale)
     spine_active, _ = _spine_worst(_check(mech, sp_, values, objective, measure, model)[1], [])
     lam, seen = None, -math.inf
+    nh = pinned_size(mech, model)
+    # Each pose's active set of the tension limits at the current design: (theta_s, theta_p) ->
+    # its pinned column (pinned_sets), emptied when the design moves.
+    pinned_at: dict = {}
+
+    def pinned_of(design: Mechanism, families, on):
+        """The pinned sets (nh x k per family) of the slots that are on, at `design`."""
+        need = list(dict.fromkeys(pose for poses, o in zip(families, on) for pose, k in zip(map(tuple, poses.T), o)
+                                  if k and pose not in pinned_at))
+        if need:
+            pinned_at.update(zip(need, pinned_sets(design, model, np.array(need).T, nh).T))
+        return [np.column_stack([pinned_at[pose] if k else np.zeros(nh) for pose, k in zip(map(tuple, poses.T), o)])
+                if poses.shape[1] else np.zeros((nh, 0)) for poses, o in zip(families, on)]
     # Two stages where lexicographic: the objective, then the least wire volume with the objective
     # capped at that value + TIE_BREAK (the min-max's level by its bound, the min-average by its
     # row); elsewhere the tie-break rides along.
@@ -839,11 +890,14 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
             status, message = "failed", f"the active set outgrew the NLP: {', '.join(over)}"
             break
         con, spi, cab = slots(active, CAPACITY), slots(spine_active, SPINE_SLOTS), cable_slots(n_cable)
-        p = np.concatenate([qs, qp, weights, con, spi, cab, weight])
-        # Each slot's block starts from the linear solution where its pose is new, else where the
-        # last solve left it.
-        x = blocks.pack(x[:len(x0) + prob.n_levels], (np.array([qs[lead], qp[lead]]), con.reshape(3, -1)[:2],
-                                                     spi.reshape(3, -1)[:2], cab.reshape(-1, 5 + n_pairs).T[:2]))
+        families = (np.array([qs[lead], qp[lead]]), con.reshape(3, -1)[:2], spi.reshape(3, -1)[:2],
+                    cab.reshape(-1, 5 + n_pairs).T[:2])
+        on = (np.ones(len(lead)), con[2 * CAPACITY:], spi[2 * SPINE_SLOTS:], cab.reshape(-1, 5 + n_pairs)[:, 2])
+        pinned = pinned_of(mechanism_of(mech, values, sp_.spring_free), families, on)
+        p = np.concatenate([qs, qp, weights, con, spi, cab, *(h.T.ravel() for h in pinned), weight])
+        # Each slot's block starts from the linear solution where its pose or its pinned set is
+        # new, else where the last solve left it.
+        x = blocks.pack(x[:len(x0) + prob.n_levels], families, pinned)
         if model == "rod" and objective == "minmax":
             # The level starts at the largest measure the check found, not below it: the rod's
             # worst pose can move far (from the largest bend to a small one: 6.9 N at the
@@ -870,6 +924,7 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         x = np.array(sol["x"]).ravel()
         blocks.unpack(x[len(x0) + prob.n_levels:])
         values = sp_.values(x[:len(x0)] * scale)
+        pinned_at.clear()
         value = (float(sol["f"]) - weight[1] * _wire_volume(values) / _wire_volume(start_values(mech))) / weight[0]
         if status not in ("solved", "acceptable"):
             message = f"{IPOPT_FAILED}{status} in round {rounds}" + (
@@ -877,6 +932,9 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
         at, sols, meas, grid_value, held, newton = _check(mech, sp_, values, objective, measure, model)
+        # The blocks held the production's distribution where their pinned sets are still its
+        # active sets at the new design: else the NLP runs again with the new ones.
+        repinned = any((a != b).any() for a, b in zip(pinned_of(at, families, on), pinned))
         lost = _lost_pose(sols, active)
         if lost:
             status, message = "failed", f"{lost} (round {rounds})"
@@ -908,7 +966,7 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
                                          f"{mech.limits.cable_diameter * 1e3:g} mm on the check grid with its closest "
                                          f"points held by the NLP (round {rounds})")
             break
-        if not new and not failing and not cable_failing:
+        if not new and not failing and not cable_failing and not repinned:
             message = ("the check grid and the continuous search agree with the NLP" if objective == "minmax"
                        else "the check grid agrees with the NLP")
             if stages and rounds == max_rounds:

@@ -6,18 +6,18 @@ equations, the cable ends and the limits' rows, for every layout the co-design r
   balance (_elastica_block).
 * Any other layout, linear spine (SPEC 5, general.py): a block w = zeta = (p_x, p_y, psi, T) held
   to the six balance equations (1')-(2') -- square for three cables -- and for N > 3 the min-norm
-  distribution's KKT system [grad f + J^T lambda; g] (distribution.kkt_equations), w = (zeta,
-  lambda): the least sum T_i^2 without its tension limits. The NLP then holds those tensions
-  within the limits, so it designs for the min-norm distribution where its limits do not bind --
-  which is the production min-norm wherever that solution is within the limits (distribution.py);
-  a design where the limits would have to bind somewhere is outside the NLP's set (a bilevel
-  problem it does not solve).
+  distribution's KKT system [grad f + J^T lambda; g] with a pinned set (distribution.
+  pinned_kkt_equations), w = (zeta, lambda): the least sum T_i^2 with the cables the pose's
+  `pinned` input names held at their tension limit, which is the production's bounded min-norm
+  (distribution.limited_solve) wherever the pinned set is that solution's active set (the
+  co-design's exchange takes it from the production, codesign.pinned_sets).
 * Any other layout, rod: a block w = zeta = (p_x, p_y, psi, F_x, F_y, F2, M_x, M_y, M_z, T) held
   to general.py's rod equations (the balance and the six tip conditions of rod.py's RK4
   integration, rod.integrate_spring: the spring as inputs) -- square for three cables, for N > 3
-  with the min-norm's KKT system as the linear spine's, w = (zeta, lambda); started by
-  Newton from the linear block's solution, continued in theta_p; its limits at limits.py's points of the rod
-  (the step ends and cubic Hermite points between them), its own local compression in the gap.
+  with the min-norm's KKT system and its pinned set as the linear spine's, w = (zeta, lambda);
+  started by Newton from the linear block's solution, continued in theta_p; its limits at
+  limits.py's points of the rod (the step ends and cubic Hermite points between them), its own
+  local compression in the gap.
 * The paper's layout, rod: a block w = zeta_p = (s0, F1, F2, M, S, delta) of its planar
   distribution's reduction (distribution._planar_rod, T_i = (S + delta/2 cos(alpha_i - theta_s)) l_i)
   held to the in-plane components of the same rod equations; its limits as the three cables'.
@@ -153,9 +153,11 @@ def _elastica_args(mech: Mechanism) -> tuple:
 
 def general_block(mech: Mechanism, spine: str = "linear") -> tuple[ca.Function, ca.Function, np.ndarray]:
     """A general layout's pose block (module docstring), built once per mechanism physics:
-    `block` (w, q[7], spring[4] = K, l0, beta0, C0) -> (equations, T[1xN], p_x, p_y, psi,
-    F_tip, M_tip; the rod's states at its step ends, 12 x rod_nodes), `start` (q, spring) -> w
-    and the bounds of w (general.py's scaled units: distribution.BOX). The linear spine's start:
+    `block` (w, q[7], spring[4] = K, l0, beta0, C0, pinned) -> (equations, T[1xN], p_x, p_y, psi,
+    F_tip, M_tip; the rod's states at its step ends, 12 x rod_nodes),
+    `start` (q, spring, pinned) -> w and the bounds of w (general.py's scaled units:
+    distribution.BOX). `pinned` = (side[N], bound[N] in N) is the KKT block's active set of the
+    tension limits (distribution.pinned_kkt_equations; empty for three cables). The linear spine's start:
     Newton from the straight spine, continued in theta_p; the rod's: Newton from the linear
     block's solution (its offset, twist and tensions, and its loads), continued likewise."""
     return _general_block(general.physics(mech), spine)
@@ -173,20 +175,22 @@ def _general_block(mech: Mechanism, spine: str):
     n_eq = 6 if spine == "linear" else 12
     zeta, lam = Sym.sym("zeta", nz), Sym.sym("lam", n_eq if kkt else 0)
     q, spr = Sym.sym("q", len(general.Q_NAMES)), Sym.sym("spring", 4)
+    pinned = Sym.sym("pinned", 2 * N if kkt else 0)
     g, outs = _balance(mech, layout, spine, zeta * ca.DM(scale), q, spr, F0, L0)
-    eqs = distribution.kkt_equations(g, zeta, lam, slice(nz - N, nz)) if kkt else g
+    eqs = distribution.pinned_kkt_equations(g, zeta, lam, slice(nz - N, nz), pinned[:N],
+                                          pinned[N:] / ca.DM(scale[nz - N:])) if kkt else g
     name = f"codesign_general_{N}" + ("" if spine == "linear" else f"_{spine}")
     outs = [eqs, *outs]
     # w = (zeta, lambda) as one input (MX Functions take whole symbols only).
-    inner = ca.Function(f"{name}_parts", [zeta, lam, q, spr], outs)
+    inner = ca.Function(f"{name}_parts", [zeta, lam, q, spr, pinned], outs)
     w = Sym.sym("w", nz + lam.numel())
-    block = ca.Function(name, [w, q, spr], inner.call([w[:nz], w[nz:], q, spr]))
+    block = ca.Function(name, [w, q, spr, pinned], inner.call([w[:nz], w[nz:], q, spr, pinned]))
     balance_rows = ca.Function(f"{name}_balance", [zeta, q, spr], [g])
 
     if spine == "linear":    # the straight spine (general.py's), Newton continued in theta_p
         t0, m, a, b = q[2], q[3], q[5], q[6]
         T0 = general.straight_tensions(layout, spr[0] * (spr[1] - t0), m, mech.gravity, t0, a, b)
-        first = ca.Function("straight", [q, spr], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
+        first = ca.Function("straight", [q, spr, pinned], [ca.vertcat(0, 0, 0, T0.T) / ca.DM(scale)])
     else:
         first = _rod_first(mech, N)
     start = _continued_start(name, block, balance_rows, nz, N, first)
@@ -262,9 +266,9 @@ def _with_multipliers(balance_rows: ca.Function, zeta0, q, spr, nw: int, nz: int
 
 
 def _newton(name: str, block: ca.Function) -> ca.Function:
-    """Newton on a block's equations: (w guess, [q; spring]) -> w."""
-    w, q, spr = (block.mx_in(k) for k in range(3))
-    return ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(q, spr)], [block(w, q, spr)[0]]),
+    """Newton on a block's equations: (w guess, [q; spring; pinned]) -> w (pinned: a general block's)."""
+    w, *rest = block.mx_in()
+    return ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(*rest)], [block(w, *rest)[0]]),
                          {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
 
 
@@ -277,24 +281,26 @@ def _rod_first(mech, N) -> ca.Function:
     scale = ca.DM(general._scales(mech, N, "rod")[0])
     q, spr = ca.MX.sym("q", len(general.Q_NAMES)), ca.MX.sym("spring", 4)
     q1 = ca.vertcat(q[0], q[1] / START_STEPS, q[2:])
-    _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q1, spr])[0], q1, spr])
-    return ca.Function("rod_first", [q, spr], [ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin, T.T)
-                                               / scale])
+    pinned = ca.MX.sym("pinned", lin_block.size1_in(3))
+    _, T, px, py, psi, F_lin, M_lin = lin_block.call([lin_start.call([q1, spr, pinned])[0], q1, spr, pinned])
+    return ca.Function("rod_first", [q, spr, pinned], [ca.vertcat(px, py, psi, F_lin[0], F_lin[1], -F_lin[2], M_lin,
+                                                                T.T) / scale])
 
 
 def _continued_start(name: str, block: ca.Function, balance_rows: ca.Function, nz: int, N: int,
                      first: ca.Function) -> ca.Function:
-    """(q, spring) -> w: a block's start, Newton on its equations continued in theta_p in
-    START_STEPS steps from the first guess of zeta first(q, spring) (the straight spine's; the
-    rod's, _rod_first), with least-squares multipliers of the balance rows (zeta, q, spring) for
-    a KKT block (w longer than zeta)."""
-    qs, sp = ca.MX.sym("q", block.size1_in(1)), ca.MX.sym("spring", block.size1_in(2))
+    """(q, spring[, pinned]) -> w: a block's start, Newton on its equations continued in theta_p in
+    START_STEPS steps (a general block's active set `pinned` throughout) from the first guess of
+    zeta first(q, spring[, pinned]) (the straight spine's; the rod's, _rod_first), with
+    least-squares multipliers of the balance rows (zeta, q, spring) for a KKT block (w longer
+    than zeta)."""
+    qs, sp, *pinned = block.mx_in()[1:]
     rf = _newton(name, block)
-    zs = first(qs, sp)
+    zs = first(qs, sp, *pinned)
     wk = _with_multipliers(balance_rows, zs, qs, sp, block.size1_in(0), nz, N)
     for k in range(1, START_STEPS + 1):
-        wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp))
-    return ca.Function(f"{name}_start", [qs, sp], [wk])
+        wk = rf(wk, ca.vertcat(qs[0], qs[1] * k / START_STEPS, qs[2:], sp, *pinned))
+    return ca.Function(f"{name}_start", [qs, sp, *pinned], [wk])
 
 
 def planar_elastica_block(mech: Mechanism) -> tuple[ca.Function, ca.Function, np.ndarray]:
@@ -351,8 +357,9 @@ def block_size(mech: Mechanism, model: str) -> int:
     return 0 if model == "linear" else mech.elastica_nodes + 6
 
 
-def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
-    """The pose (theta_s, theta_p) of the design v (consts: spring_constants of v), w its block."""
+def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w, pinned=None) -> PoseState:
+    """The pose (theta_s, theta_p) of the design v (consts: spring_constants of v), w its block,
+    `pinned` a general block's active set of the tension limits (general_block; pinned_size)."""
     K, l0, h0, beta0, C0 = consts
     t0, a, b = v["t0"], v["base_radius"], v["platform_radius"]
     d, r = v["wire_diameter"], v["coil_radius"]
@@ -360,7 +367,7 @@ def state(mech: Mechanism, model: str, v: dict, consts, ts, tp, w) -> PoseState:
     if uses_general(mech, model, None):
         if model == "elastica":
             return _planar_elastica_state(mech, q, consts, d, r, w)
-        return (_rod_state if model == "rod" else _general_state)(mech, q, consts, d, r, w)
+        return (_rod_state if model == "rod" else _general_state)(mech, q, consts, d, r, w, pinned)
     spr = ca.vertcat(K, l0, beta0)
     if model == "elastica":
         eqs, T, s0, F1, M, s, ds = _elastica_block(*_elastica_args(mech))[0].call([w, q, spr])
@@ -411,10 +418,10 @@ def _paper_rod_tensions(mech: Mechanism) -> ca.Function:
     return ca.Function("codesign_paper_rod_tensions", [w, q], [general.zeta_tensions(z, N)])
 
 
-def _general_state(mech, q, consts, d, r, w) -> PoseState:
+def _general_state(mech, q, consts, d, r, w, pinned) -> PoseState:
     K, l0, h0, beta0, C0 = consts
     t0 = q[2]
-    eqs, T, px, py, psi, F_tip, M_tip = general_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0, C0)])
+    eqs, T, px, py, psi, F_tip, M_tip = general_block(mech)[0].call([w, q, ca.vertcat(K, l0, beta0, C0), pinned])
     p = ca.vertcat(px, py, t0)
     base, top = _layout_ends(mech, q, psi, p)
 
@@ -430,14 +437,15 @@ def _general_state(mech, q, consts, d, r, w) -> PoseState:
     return PoseState(q, T, eqs, ca.SX(0, 1), None, base, top, spine)
 
 
-def _rod_state(mech, q, consts, d, r, w) -> PoseState:
+def _rod_state(mech, q, consts, d, r, w, pinned) -> PoseState:
     """The rod's pose: its block, and its limits at the points limits.py samples (the RK4 step
     ends and cubic Hermite points between them, limits.hermite_matrices), the local compression
     lambda = 1 + F_tip . Q e_z / (K l0) in the coil gap."""
     K, l0, h0, beta0, C0 = consts
     t0 = q[2]
-    eqs, T, px, py, psi, F_tip, M_tip, states = _layout_block(mech, "rod")[0].call(
-        [w, q, ca.vertcat(K, l0, beta0, C0)])
+    blk = _layout_block(mech, "rod")[0]
+    eqs, T, px, py, psi, F_tip, M_tip, states = blk.call([w, q, ca.vertcat(K, l0, beta0, C0),
+                                                                 *([pinned] if blk.n_in() > 3 else [])])
     p = ca.vertcat(px, py, t0)
     base, top = _layout_ends(mech, q, psi, p)
 
@@ -576,12 +584,23 @@ def cable_pair(mech: Mechanism, st: PoseState, pair, params):
     return (ca.sumsqr(P - Q) - need ** 2) / mech.base_radius ** 2
 
 
-def init_block(mech: Mechanism, model: str, q, consts):
-    """A block's start at the pose q (7) of the design (consts): none for the closed form."""
+def pinned_size(mech: Mechanism, model: str) -> int:
+    """Entries of a pose's active set of the tension limits (general_block's `pinned`): 2N for the
+    general KKT blocks, else none."""
+    if uses_general(mech, model, None):
+        blk = _layout_block(mech, model)[0]
+        return blk.size1_in(3) if blk.n_in() > 3 else 0
+    return 0
+
+
+def init_block(mech: Mechanism, model: str, q, consts, pinned=None):
+    """A block's start at the pose q (7) of the design (consts), a general block's with its active
+    set `pinned`: none for the closed form."""
     K, l0, _, beta0, C0 = consts
     if uses_general(mech, model, None):
         spr = ca.vertcat(K, l0, beta0) if model == "elastica" else ca.vertcat(K, l0, beta0, C0)
-        return _layout_block(mech, model)[1].call([q, spr])[0]
+        start = _layout_block(mech, model)[1]
+        return start.call([q, spr, *([pinned] if start.n_in() > 2 else [])])[0]
     if model == "elastica":
         return _elastica_block(*_elastica_args(mech))[1].call([q, ca.vertcat(K, l0, beta0)])[0]
     return type(q)(0, 1)

@@ -116,6 +116,17 @@ def kkt_equations(g, zeta, lam, t_slice):
     return ca.vertcat(ca.gradient(f + ca.dot(lam, g), zeta), g)
 
 
+def pinned_kkt_equations(g, zeta, lam, t_slice, side, bound):
+    """kkt_equations with an active set of the tension limits: the cables side_i = -1 (+1) pinned
+    at their lower (upper) limit bound_i (scaled as T), their stationarity rows replaced by T_i =
+    bound_i; side = 0 is kkt_equations. Its solution is the least sum (T / T_scale)^2 / 2 within
+    tmin <= T <= tmax (limited_solve's) where `side` is that problem's active set."""
+    stat = ca.gradient(0.5 * ca.sumsqr(zeta[t_slice]) + ca.dot(lam, g), zeta)
+    pinned = side ** 2
+    rows_T = (1 - pinned) * stat[t_slice] + pinned * (zeta[t_slice] - bound)
+    return ca.vertcat(stat[:t_slice.start], rows_T, stat[t_slice.stop:zeta.numel()], g)
+
+
 def multipliers(gm, zeta, q):
     """Least-squares multipliers at zeta of a model's KKT system (least_squares_multipliers)."""
     z = gm.sym("z", gm.nz)

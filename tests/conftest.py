@@ -45,17 +45,19 @@ def neighbours(mech, space, values: dict, rng, n: int):
         yield onto_preload(mech, v)
 
 
-def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc) -> None:
+def slot_jacobians_match_differences(slot_functions, x0, w0, q, qc, pinned=None) -> None:
     """Every co-design slot Function's rows (codesign._slot_functions: node, block, slot, spine,
     pairs) differentiated in the design x and the pose block w, against central differences at
-    (x0, w0) (any point will do: the block need not solve its pose)."""
+    (x0, w0) (any point will do: the block need not solve its pose), `pinned` the blocks' pinned
+    sets (none pinned by default)."""
     import casadi as ca
     import numpy as np
     node, block, slot, spine, _, pairs, _ = slot_functions
     y0 = np.r_[x0, w0]
+    pin = np.zeros(block.size1_in(3)) if pinned is None else pinned
     for f, args in ((node, (q, 25.0)), (block, (q,)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,))):
         def call(y):
-            return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):]]))
+            return ca.vertcat(*f.call([y[:len(x0)], *map(ca.DM, args), y[len(x0):], *([] if f is node else [pin])]))
         Y = ca.MX.sym("y", len(y0))
         J = np.array(ca.Function("J", [Y], [ca.jacobian(call(Y), Y)])(y0))
         h = 1e-6
@@ -167,3 +169,34 @@ def write_config(tmp_path):
 
 
 DEG = math.pi / 180
+
+
+@pytest.fixture(scope="session")
+def hex6():
+    """configs/hex60_codesign.yaml -- six cables off the paper's layout, where the rod's blocks are
+    the min-norm's KKT system through its integration -- with the rod in 10 steps (its 40 would
+    make the co-design ~4x slower); the NLP's blocks and the production rod that judges them
+    integrate alike."""
+    return load_config(ROOT / "configs" / "hex60_codesign.yaml").replace(rod_nodes=10)
+
+
+def rod_judged(mech, values, measure="max"):
+    """An independent evaluation by the production rod: the check grid solved (the general one;
+    design.py's on the paper's layout), the limits by limits.margins, the pose-free limits by
+    hand, the average by the production rod (statics.solve_poses: under min-norm its tensions
+    bounded where they would leave their limits) at the quadrature's nodes (codesign.nodes: the
+    general one; the paper's 16 x 16 Gauss-Legendre). Returns (value, feasible)."""
+    import math
+    from neckopt import codesign, statics
+    from neckopt.design import _check_grid, general_check_grid, measure_of
+    at = codesign.mechanism_of(mech, values, True)
+    sp = at.spring
+    s = statics.solve_poses(at, *(_check_grid(at) if at.is_paper_layout else general_check_grid(at)), model="rod")
+    F2 = sp.rate * (sp.free_length - at.t0)
+    index = 2 * sp.coil_radius / sp.wire_diameter
+    ok = (s.success.all() and s.feasible.all() and F2 >= mech.min_compression * (1 - 1e-9)
+          and 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) >= mech.limits.buckling_margin * F2
+          and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
+    qs, qp, weights = codesign.nodes(at, measure)
+    T = statics.solve_poses(at, qs, qp, model="rod").tensions
+    return float(measure_of(T, measure) @ weights), bool(ok)

@@ -71,7 +71,7 @@ def test_constraint_jacobian_matches_finite_differences(mech, model):
     x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free])
     q = np.array([0.3, math.radians(18), 1.0])
     qc = np.r_[q, np.eye(len(codesign_pose.PAIRS))[2], 0.3, 0.7]
-    w0 = np.array(init(x0, q)).ravel() * 1.01
+    w0 = np.array(init(x0, q, [])).ravel() * 1.01
     assert len(w0) == codesign_pose.block_size(mech, model)
     y0 = np.r_[x0, w0]
     for f, args in ((node, (q, 25.0)), (block, (q,)), (slot, (q, 25.0)), (spine, (q,)), (pairs, (qc,)), (glob, ())):
@@ -79,7 +79,7 @@ def test_constraint_jacobian_matches_finite_differences(mech, model):
 
         def call(y):
             ins = [y[:len(x0)], *map(ca.DM, args)] + ([y[len(x0):]] if has_w else [])
-            return ca.vertcat(*f.call(ins))
+            return ca.vertcat(*f.call(ins + [[]] * (f.n_in() - len(ins))))        # no pinned sets here
         n = len(y0) if has_w else len(x0)
         if not sum(f.numel_out(k) for k in range(f.n_out())):
             continue                    # the closed form's block: no rows
@@ -104,15 +104,15 @@ def test_paper_layout_blocks_do_not_depend_on_theta_s__one_per_theta_p(mech, mod
     x0 = np.array([codesign.start_values(mech)[n] / codesign.SCALE[n] for n in sp_.free]) * 1.01
     rng = np.random.default_rng(7)
     for tp in (0.05, 0.35):
-        w = np.array(init(x0, [0.0, tp, 1.0])).ravel() * (1 + 0.05 * rng.normal(size=block.size1_in(2)))
-        e0 = np.array(block(x0, [0.0, tp, 1.0], w)[1]).ravel()
+        w = np.array(init(x0, [0.0, tp, 1.0], [])).ravel() * (1 + 0.05 * rng.normal(size=block.size1_in(2)))
+        e0 = np.array(block(x0, [0.0, tp, 1.0], w, [])[1]).ravel()
         assert np.abs(e0).max() > 1e-3                      # off the solution
         tensions = []
         for ts in (0.2, 0.6, 1.3):
-            e = np.array(block(x0, [ts, tp, 1.0], w)[1]).ravel()
+            e = np.array(block(x0, [ts, tp, 1.0], w, [])[1]).ravel()
             np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12 * np.abs(e0).max())
             T_node = 10 * np.array(node(x0, [ts, tp, 1.0], 0.0, w)[1]).ravel()
-            T_slot = 10 * np.array(slot(x0, [ts, tp, 1.0], 0.0, w)[0]).ravel()[:4]
+            T_slot = 10 * np.array(slot(x0, [ts, tp, 1.0], 0.0, w, [])[0]).ravel()[:4]
             np.testing.assert_allclose(T_node, T_slot, rtol=1e-12)
             tensions.append(T_node)
         assert np.ptp(tensions, axis=0).max() > 1e-3              # the tensions do depend on theta_s
@@ -274,10 +274,10 @@ def test_elastica_nlp__every_pose_block_holds_the_physical_branch(mech, measure)
     x = [mech.base_radius / 0.01, mech.platform_radius / 0.01, *(codesign.start_values(mech)[n] / codesign.SCALE[n]
                                                                   for n in sp_.free[2:])]
     q = [0.3, 0.2, 1.0]
-    w = init(x, q)
+    w = init(x, q, [])
     s0 = float(w[0]) * 0.1 * mech.t0                       # the block's scaling of s0
-    assert float(block(x, q, w)[0]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
-    assert float(slot(x, q, 0.0, w)[1][-1]) == pytest.approx(s0 / mech.t0 + codesign.BRANCH_TOL, rel=1e-12)
+    assert float(block(x, q, w, [])[0]) == pytest.approx(-(s0 / mech.t0 + codesign.BRANCH_TOL), rel=1e-12)
+    assert float(slot(x, q, 0.0, w, [])[1][-1]) == pytest.approx(s0 / mech.t0 + codesign.BRANCH_TOL, rel=1e-12)
     sizes = [codesign._problem(mech, sp_, "average", measure, n, 2, 1, 0, "elastica").lbg.size for n in (2, 3)]
     assert sizes[1] - sizes[0] == node.size1_out(1) + 1 + codesign_pose.block_size(mech, "elastica")
 

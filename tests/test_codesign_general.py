@@ -14,7 +14,8 @@ from conftest import (ROOT, bending_from_rows, codesign_config, design_x, layout
                       slot_jacobians_match_differences, spine_rows_3d)
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
-from neckopt.design import design, general_check_grid, general_kind, general_minmax_value, limits_at
+from neckopt.design import (design, general_check_grid, general_kind, general_minmax_value, general_tensions,
+                            limits_at)
 
 
 LAYOUTS = ("tri120", "hex60")
@@ -45,6 +46,10 @@ def tri_optimum(tri):
     res = codesign.codesign(tri, "minmax", "max")
     assert res.success, res.message
     return res
+
+
+#: The shipped six-cable co-design config.
+HEX = neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml")
 
 
 POSES = ((0.7, math.radians(18)), (2.0, math.radians(12)), (4.1, math.radians(20)))
@@ -85,13 +90,14 @@ def _block_against_production(mech):
     K, l0, h0, beta0, C0 = codesign.spring_constants(sp, values, False)
     S = codesign_pose.SAMPLES + 1
     M_ref = float(mech.spring.rate * (mech.spring.free_length - mech.t0)) * mech.t0
+    free = np.zeros(block.size1_in(3))              # no cable pinned at a limit: within them here
     for k, (s_, p_) in enumerate(POSES):
-        w = np.array(init(x0, [s_, p_, 1.0])).ravel()
+        w = np.array(init(x0, [s_, p_, 1.0], free)).ravel()
         q7 = [s_, p_, at.t0, *mech.payload.nominal, at.base_radius, at.platform_radius]
-        eqs, T = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0, C0])[:2])
+        eqs, T = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0, C0], free)[:2])
         assert np.abs(eqs).max() < 1e-10
         np.testing.assert_allclose(T, sols.tensions[k], rtol=1e-9)
-        rows = np.array(spine(x0, [s_, p_, 1.0], w)[0]).ravel()
+        rows = np.array(spine(x0, [s_, p_, 1.0], w, free)[0]).ravel()
         n = at.n_cables
         clearance, tau, gap_rows = spine_rows_3d(rows, n, S, sp, lim, M_ref)
         assert clearance == pytest.approx(marg.clearance[k], abs=3e-6)
@@ -104,6 +110,54 @@ def _block_against_production(mech):
     return sols.out_of_plane("twist")
 
 
+def test_pinned_block_is_the_bounded_min_norm(tmp_path_factory):
+    """hex60's limits tightened (tension_min 9 N, tension_max 15 N) so that they bind from 15 deg
+    of bend: where the production's bounded min-norm (distribution.limited_solve) pins cables at a
+    limit, the KKT block with those pinned sets (codesign.pinned_sets) solved from its start
+    holds the same tensions, so does an independent bounded least sum T^2 (scipy's SLSQP on
+    general.py's residual), and the pinned cables' multipliers have the sign of an optimum."""
+    from scipy.optimize import minimize
+    import casadi as ca
+    from neckopt import general
+    hexa = _codesign_config(tmp_path_factory, "hex60", tension_min=9.0, tension_max=15.0)
+    sp_, x0 = design_x(hexa)
+    init = codesign._slot_functions(hexa, sp_, "minmax", "max")[6]
+    block = codesign_pose.general_block(hexa)[0]
+    values = sp_.values(x0 * np.array([codesign.SCALE[n] for n in sp_.free]))
+    at = codesign.mechanism_of(hexa, values, True)
+    K, l0, _, beta0, C0 = codesign.spring_constants(at.spring, values, False)
+    ts, tp = np.linspace(0.0, math.pi / 3, 5), np.full(5, math.radians(16))
+    sols = statics.solve_poses(at, ts, tp)
+    assert sols.success.all() and sols.feasible.all()
+    pinned = codesign.pinned_sets(at, "linear", np.array([ts, tp]), block.size1_in(3))
+    side, n = pinned[:6], at.n_cables
+    assert (side < 0).any() and (side > 0).any()       # both limits bind here
+    gm = general.build_general(at, "linear")
+    Z, Q = ca.SX.sym("z", gm.nz), ca.SX.sym("q", 7)
+    g = ca.Function("g", [Z, Q], [gm.residual(Z, Q), ca.jacobian(gm.residual(Z, Q), Z)])
+    ts_ = gm.tension_scale()
+    for k in range(len(ts)):
+        q7 = [ts[k], tp[k], at.t0, *hexa.payload.nominal, at.base_radius, at.platform_radius]
+        w = np.array(init(x0, [ts[k], tp[k], 1.0], pinned[:, k])).ravel()
+        eqs, T = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0, C0], pinned[:, k])[:2])
+        assert np.abs(eqs).max() < 1e-10
+        np.testing.assert_allclose(T, sols.tensions[k], rtol=0, atol=1e-7)
+        np.testing.assert_array_equal(T[side[:, k] < 0], 9.0)
+        np.testing.assert_array_equal(T[side[:, k] > 0], 15.0)
+        ref = minimize(lambda z: 0.5 * np.sum(z[gm.t_slice] ** 2), w[:gm.nz],
+                       jac=lambda z: np.r_[np.zeros(gm.nz - n), z[gm.t_slice]], method="SLSQP",
+                       bounds=[(None, None)] * (gm.nz - n) + [(9.0 / ts_, 15.0 / ts_)] * n,
+                       constraints={"type": "eq", "fun": lambda z: np.array(g(z, q7)[0]).ravel(),
+                                    "jac": lambda z: np.array(g(z, q7)[1])},
+                       options={"ftol": 1e-15, "maxiter": 500})
+        assert ref.success, ref.message
+        np.testing.assert_allclose(ref.x[gm.t_slice] * ts_, T, rtol=0, atol=1e-6)
+        # nu = (grad f + J^T lambda)_T at the block's solution: >= 0 at tension_min, <= 0 at tension_max
+        lam = w[gm.nz:]
+        stat = w[gm.t_slice] + (np.array(g(w[:gm.nz], q7)[1]).T @ lam)[gm.t_slice]
+        assert (stat[side[:, k] < 0] > 0).all() and (stat[side[:, k] > 0] < 0).all()
+
+
 def test_constraint_jacobian_matches_finite_differences(mech):
     """Every row's derivatives in the design x and the block w by central differences (the block
     perturbed off its solution: any point will do)."""
@@ -113,9 +167,13 @@ def test_constraint_jacobian_matches_finite_differences(mech):
     q = np.array([0.9, math.radians(17), 1.0])
     n_pairs = len(codesign_pose.pairs(mech.n_cables))
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
-    w0 = np.array(init(x0, q)).ravel() * 1.01
-    assert len(w0) == codesign_pose.block_size(mech, "linear") == 3 + mech.n_cables + (6 if mech.n_cables > 3 else 0)
-    slot_jacobians_match_differences(fns, x0, w0, q, qc)
+    n = mech.n_cables
+    # A KKT block's second cable pinned at 1.5 N (the rows' derivatives with a pinned set; any
+    # point will do for them too).
+    pinned = np.r_[-np.eye(n)[1], 1.5 * np.eye(n)[1]] if n > 3 else np.zeros(0)
+    w0 = np.array(init(x0, q, pinned)).ravel() * 1.01
+    assert len(w0) == codesign_pose.block_size(mech, "linear") == 3 + n + (6 if n > 3 else 0)
+    slot_jacobians_match_differences(fns, x0, w0, q, qc, pinned)
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -194,6 +252,44 @@ def test_average_codesign_is_the_production_quadrature(tri):
     value = float(general_average_value(at, "max", "linear", kind, [at.base_radius], [at.platform_radius])[0])
     assert res.value == pytest.approx(value, rel=1e-9)
     assert res.limits["binding_limits"] == []
+
+
+def _production_average(mech, values, measure):
+    """The production's quadrature (statics.solve_poses at codesign.nodes: under min-norm its
+    tensions bounded where they would leave their limits) and its feasibility (_feasible)."""
+    from neckopt.design import measure_of
+    at, ok = _feasible(mech, values)
+    ts, tp, w = codesign.nodes(mech, measure)
+    s = statics.solve_poses(at, ts, tp)
+    return float(measure_of(s.tensions, measure) @ w), ok and bool(s.success.all()), s
+
+
+def test_six_cable_average_pins_cables_at_their_limit__the_production_s_value():
+    """configs/hex60_codesign.yaml's min-average T_sum (linear spine, min-norm; from the config's
+    design): at its optimum the production's distribution holds cables at tension_min at some of
+    the quadrature's nodes (the least-norm tensions there would be negative), which the NLP's KKT
+    blocks hold pinned (codesign.pinned_sets): its value is the production's quadrature at its
+    design (1e-9), every limit holds, and random feasible neighbours judged by the production are
+    no better."""
+    res = codesign._codesign(HEX, "average", "sum", 20, "linear", codesign.start_values(HEX))
+    assert res.success, res.message
+    value, ok, s = _production_average(HEX, res.variables, "sum")
+    assert ok and res.value == pytest.approx(value, rel=1e-9)
+    assert res.limits["binding_limits"] == []
+    pinned = np.isclose(s.tensions.min(axis=1), HEX.limits.tension_min, atol=1e-7)
+    assert pinned.sum() >= 4
+    at = codesign.mechanism_of(HEX, res.variables, True)
+    free, _ = general_tensions(at, "linear", general_kind(at, "linear", None)[1], s.theta_s, s.theta_p,
+                               [at.base_radius], [at.platform_radius])
+    assert (free[0][pinned].min(axis=1) < HEX.limits.tension_min - 1e-6).all()     # Newton's, unbounded
+    rng = np.random.default_rng(3)
+    tried = 0
+    for v in neighbours(HEX, codesign.space(HEX), res.variables, rng, 8):
+        nv, ok, _ = _production_average(HEX, v, "sum")
+        if ok:
+            tried += 1
+            assert nv >= res.value * (1 - 1e-9)
+    assert tried >= 4
 
 
 def test_clearance_sets_the_three_cable_optimum(tmp_path_factory, tri_optimum):

@@ -84,14 +84,14 @@ def test_block__solved__is_the_production_planar_elastica_and_its_limits(which, 
     K, l0, h0, beta0, _ = codesign.spring_constants(sp, values, False)
     S, n = codesign_pose.SAMPLES + 1, at.n_cables
     for k, (s_, p_) in enumerate(POSES):
-        w = np.array(init(x0, [s_, p_, 1.0])).ravel()
+        w = np.array(init(x0, [s_, p_, 1.0], [])).ravel()
         q7 = [s_, p_, at.t0, *mech.payload.nominal, at.base_radius, at.platform_radius]
         eqs, T, s0, F1, M = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0])[:5])
         assert np.abs(eqs).max() < 1e-10
         np.testing.assert_allclose(T, sols.tensions[k], rtol=1e-9)
         assert s0[0] == pytest.approx(sols.s0[k], rel=1e-9)
         assert F1[0] == pytest.approx(sols.F1[k], rel=1e-9) and M[0] == pytest.approx(sols.M[k], rel=1e-9)
-        rows = np.array(spine(x0, [s_, p_, 1.0], w)[0]).ravel()
+        rows = np.array(spine(x0, [s_, p_, 1.0], w, [])[0]).ravel()
         assert len(rows) == n * S + 4 * S + 1               # clearance; stress and gap per side; branch
         need = sp.coil_radius + sp.wire_diameter / 2 + lim.clearance + codesign_pose.CLEARANCE_ALLOWANCE
         clearance = need * np.sqrt(rows[:n * S].min() + 1) - need + codesign_pose.CLEARANCE_ALLOWANCE
@@ -135,7 +135,7 @@ def test_constraint_jacobian_matches_finite_differences(hexa):
     q = np.array([0.9, math.radians(17), 1.0])
     n_pairs = len(codesign_pose.pairs(hexa.n_cables))
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
-    w0 = np.array(init(x0, q)).ravel() * 1.01
+    w0 = np.array(init(x0, q, [])).ravel() * 1.01
     nz = hexa.elastica_nodes + 4 + hexa.n_cables
     assert len(w0) == codesign_pose.block_size(hexa, "elastica") == nz + hexa.elastica_nodes + 8
     slot_jacobians_match_differences(fns, x0, w0, q, qc)

@@ -1,7 +1,8 @@
 """Co-design with the rod (issue 14), on three cables, on the paper's layout under its planar
-distribution and (the min-average) on six: the rod's pose blocks with the spring symbolic
-against the production rod and limits.py, exact derivatives, the optimum judged by the
-production rod and an independent search, and what is not offered refused."""
+distribution and (the blocks) on six: the rod's pose blocks with the spring symbolic against the
+production rod and limits.py, exact derivatives, the optimum judged by the production rod and an
+independent search, and what is not offered refused (the six-cable co-design:
+test_codesign_rod_six.py)."""
 from __future__ import annotations
 
 import math
@@ -11,12 +12,11 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import (ROOT, bending_from_rows, design_x, neighbours, slot_jacobians_match_differences,
+from conftest import (ROOT, bending_from_rows, design_x, neighbours, rod_judged, slot_jacobians_match_differences,
                       spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, formulation, limits, statics
 from neckopt.config import InputError
-from neckopt.design import (_check_grid, general_average_value, general_check_grid, general_kind, measure_of,
-                            quadrature)
+from neckopt.design import _check_grid, general_check_grid, measure_of
 
 #: Kept at the config's value where a test scales the design (free_length: t0 < l0 must hold).
 KEPT = ("active_coils", "free_length")
@@ -31,15 +31,6 @@ def tri():
 @pytest.fixture(scope="module")
 def paper():
     return neckopt.load_config(ROOT / "configs" / "gao2012_codesign.yaml")
-
-
-@pytest.fixture(scope="module")
-def hex6():
-    """configs/hex60_codesign.yaml -- six cables off the paper's layout, where the rod's blocks are
-    the min-norm's KKT system through its integration -- with the rod in 10 steps (its 40 would
-    make the co-design below ~4x slower); the NLP's blocks and the production rod that judges them
-    integrate alike."""
-    return neckopt.load_config(ROOT / "configs" / "hex60_codesign.yaml").replace(rod_nodes=10)
 
 
 @pytest.fixture(scope="module")
@@ -88,17 +79,19 @@ def test_block__solved__is_the_production_rod_and_its_limits(request, layout, sc
     n = at.n_cables
     S = tri.rod_nodes * limits.rod_substeps(tri.rod_nodes) + 1
     M_ref = float(tri.spring.rate * (tri.spring.free_length - tri.t0)) * tri.t0
+    free = np.zeros(init.size1_in(2))              # no cable pinned at a limit: within them here
     for k, (s_, p_) in enumerate(POSES):
-        w = np.array(init(x0, [s_, p_, 1.0])).ravel()
+        w = np.array(init(x0, [s_, p_, 1.0], free)).ravel()
         q7 = [s_, p_, at.t0, *tri.payload.nominal, at.base_radius, at.platform_radius]
-        eqs, T, px, py, psi, F_tip, M_tip, _ = (np.array(v).ravel() for v in block(w, q7, [K, l0, beta0, C0]))
+        eqs, T, px, py, psi, F_tip, M_tip, _ = (np.array(v).ravel() for v in
+                                                block(w, q7, [K, l0, beta0, C0], *([free] if block.n_in() > 3 else [])))
         assert np.abs(eqs).max() < 1e-10
         np.testing.assert_allclose(T, sols.tensions[k], rtol=1e-9)
         np.testing.assert_allclose([px[0], py[0]], p[k, :2], rtol=1e-8, atol=1e-12)
         assert psi[0] == pytest.approx(sols.out_of_plane("twist")[k], rel=1e-8, abs=1e-12)
         np.testing.assert_allclose(F_tip, F[k], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(M_tip, M[k], rtol=1e-8, atol=1e-11)
-        rows = np.array(spine(x0, [s_, p_, 1.0], w)[0]).ravel()
+        rows = np.array(spine(x0, [s_, p_, 1.0], w, free)[0]).ravel()
         assert len(rows) == (n + 4) * S
         clearance, tau, gap_rows = spine_rows_3d(rows, n, S, sp, lim, M_ref)
         assert clearance == pytest.approx(marg.clearance[k], abs=3e-6)
@@ -123,9 +116,9 @@ def test_node_tensions_from_the_block_alone_are_the_slot_s(request, layout):
     rng = np.random.default_rng(5)
     for ts, tp in POSES:
         q = np.array([ts, tp, 1.0])
-        w = np.array(init(x0, q)).ravel() * (1 + 0.05 * rng.normal(size=node.size1_in(3)))
+        w = np.array(init(x0, q, [])).ravel() * (1 + 0.05 * rng.normal(size=node.size1_in(3)))
         T_node = 10 * np.array(node(x0, q, 0.0, w)[1]).ravel()
-        T_slot = 10 * np.array(slot(x0, q, 0.0, w)[0]).ravel()[:mech.n_cables]
+        T_slot = 10 * np.array(slot(x0, q, 0.0, w, [])[0]).ravel()[:mech.n_cables]
         np.testing.assert_allclose(T_node, T_slot, rtol=1e-12, atol=1e-12 * np.abs(T_slot).max())
 
 
@@ -138,31 +131,12 @@ def test_constraint_jacobian_matches_finite_differences(request, layout, size, n
     fns = codesign._slot_functions(mech, sp_, "minmax", "max", "rod")
     q = np.array([0.9, math.radians(17), 1.0])
     qc = np.r_[q, np.eye(n_pairs)[1], 0.3, 0.7]
-    w0 = np.array(fns[6](x0, q)).ravel() * 1.01
+    # A KKT block's second cable pinned at 1.5 N (the rows' derivatives with a pinned set).
+    n = mech.n_cables
+    pinned = np.r_[-np.eye(n)[1], 1.5 * np.eye(n)[1]] if fns[6].size1_in(2) else np.zeros(0)
+    w0 = np.array(fns[6](x0, q, pinned)).ravel() * 1.01
     assert len(w0) == codesign_pose.block_size(mech, "rod") == size
-    slot_jacobians_match_differences(fns, x0, w0, q, qc)
-
-
-def _judged(mech, values, measure="max"):
-    """An independent evaluation by the production rod: the check grid solved (the general one;
-    design.py's on the paper's layout), the limits by limits.margins, the pose-free limits by
-    hand, the average by the production rod at the quadrature's nodes (the general one by Newton,
-    design.general_average_value; the paper's 16 x 16 Gauss-Legendre by statics.solve_poses).
-    Returns (value, feasible)."""
-    at = codesign.mechanism_of(mech, values, True)
-    sp = at.spring
-    s = statics.solve_poses(at, *(_check_grid(at) if at.is_paper_layout else general_check_grid(at)), model="rod")
-    F2 = sp.rate * (sp.free_length - at.t0)
-    index = 2 * sp.coil_radius / sp.wire_diameter
-    ok = (s.success.all() and s.feasible.all() and F2 >= mech.min_compression * (1 - 1e-9)
-          and 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) >= mech.limits.buckling_margin * F2
-          and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
-    if at.is_paper_layout:
-        qs, qp, weights = quadrature(at, 16, 16)
-        T = statics.solve_poses(at, qs, qp, model="rod").tensions
-        return float((T.max(axis=1) if measure == "max" else T.sum(axis=1)) @ weights), bool(ok)
-    kind = general_kind(at, "rod", None)[1]
-    return float(general_average_value(at, measure, "rod", kind, [at.base_radius], [at.platform_radius])[0]), bool(ok)
+    slot_jacobians_match_differences(fns, x0, w0, q, qc, pinned)
 
 
 @pytest.mark.parametrize("layout", ["tri", "paper"])
@@ -174,16 +148,16 @@ def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_bette
     better."""
     tri, res = request.getfixturevalue(layout), request.getfixturevalue(f"{layout}_rod_optimum")
     assert res.model == "rod" and res.objective == "average"
-    value, ok = _judged(tri, res.variables)
+    value, ok = rod_judged(tri, res.variables)
     assert ok and value == pytest.approx(res.value, rel=1e-9)
     assert res.limits["binding_limits"] == []
     linear = codesign.codesign(tri, "average", "max")
     assert linear.success
-    assert _judged(tri, linear.variables)[0] >= res.value * (1 - 1e-9)
+    assert rod_judged(tri, linear.variables)[0] >= res.value * (1 - 1e-9)
     rng = np.random.default_rng(11)
     tried = 0
     for v in neighbours(tri, codesign.space(tri), res.variables, rng, 8):
-        value, ok = _judged(tri, v)
+        value, ok = rod_judged(tri, v)
         if ok:
             tried += 1
             assert value >= res.value * (1 - 1e-9)
@@ -223,26 +197,6 @@ def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request,
     assert np.nanmax(measure_of(s.tensions, measure)) <= res.value * (1 + 1e-7)
     assert res.continuous_value <= res.value * (1 + 1e-7)
     assert res.limits["binding_limits"] == []
-
-
-def test_rod_min_average_on_six_cables__judged_by_the_production_rod(hex6):
-    """Six cables off the paper's layout, where each pose's block is the min-norm's KKT system
-    through the rod's integration: the min-average T_sum co-design under the rod meets every limit
-    on the check grid and its value is the production rod's quadrature at its design (1e-9). The
-    linear co-design's design (its start) is not feasible under the rod: its spring, compressed
-    1 mm at t0, loses that as the rod bends, and its min-norm tensions fall below zero. (No random
-    neighbours here: the NLP's set is the min-norm's tensions without their limits held within
-    them, which _judged's production check does not tell -- it bounds them where they are not --
-    and its check grid costs ~1 min a design.)"""
-    res = codesign.codesign(hex6, "average", "sum", model="rod")
-    assert res.success, res.message
-    assert res.model == "rod" and res.objective == "average"
-    value, ok = _judged(hex6, res.variables, "sum")
-    assert ok and value == pytest.approx(res.value, rel=1e-9)
-    assert res.limits["binding_limits"] == []
-    linear = codesign.codesign(hex6, "average", "sum")
-    assert linear.success
-    assert linear.variables["free_length"] - hex6.t0 < 1.1e-3 and not _judged(hex6, linear.variables, "sum")[1]
 
 
 def test_rod_min_max_on_redundant_layouts_other_than_the_paper_s__refused(hex6, tri, paper):
