@@ -157,9 +157,10 @@ def general_block(mech: Mechanism, spine: str = "linear") -> tuple[ca.Function, 
     F_tip, M_tip; the rod's states at its step ends, 12 x rod_nodes),
     `start` (q, spring, pinned) -> w and the bounds of w (general.py's scaled units:
     distribution.BOX). `pinned` = (side[N], bound[N] in N) is the KKT block's active set of the
-    tension limits (distribution.pinned_kkt_equations; empty for three cables). The linear spine's start:
-    Newton from the straight spine, continued in theta_p; the rod's: Newton from the linear
-    block's solution (its offset, twist and tensions, and its loads), continued likewise."""
+    tension limits (distribution.pinned_kkt_equations; empty for three cables). The linear
+    spine's start: Newton from the straight spine, continued in theta_p; the rod's: Newton from
+    the linear block's solution (its offset, twist and tensions, and its loads), continued
+    likewise."""
     return _general_block(general.physics(mech), spine)
 
 
@@ -266,7 +267,8 @@ def _with_multipliers(balance_rows: ca.Function, zeta0, q, spr, nw: int, nz: int
 
 
 def _newton(name: str, block: ca.Function) -> ca.Function:
-    """Newton on a block's equations: (w guess, [q; spring; pinned]) -> w (pinned: a general block's)."""
+    """Newton on a block's equations: (w guess, [q; spring; pinned]) -> w (pinned: a general
+    block's)."""
     w, *rest = block.mx_in()
     return ca.rootfinder(f"{name}_newton", "newton", ca.Function("g", [w, ca.vertcat(*rest)], [block(w, *rest)[0]]),
                          {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
@@ -444,8 +446,9 @@ def _rod_state(mech, q, consts, d, r, w, pinned) -> PoseState:
     K, l0, h0, beta0, C0 = consts
     t0 = q[2]
     blk = _layout_block(mech, "rod")[0]
+    # The paper's layout's rod block is square (its planar distribution's reduction): no pinned set.
     eqs, T, px, py, psi, F_tip, M_tip, states = blk.call([w, q, ca.vertcat(K, l0, beta0, C0),
-                                                                 *([pinned] if blk.n_in() > 3 else [])])
+                                                          *([pinned] if blk.n_in() > 3 else [])])
     p = ca.vertcat(px, py, t0)
     base, top = _layout_ends(mech, q, psi, p)
 
