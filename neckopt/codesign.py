@@ -460,7 +460,8 @@ class CodesignResult:
 
 
 def _check(mech, sp_, values, objective, measure, model="linear"):
-    """The design on design.py's check grid by the production solve: T, the limits, the grid value."""
+    """The design on design.py's check grid by the production solve: T, the limits, the grid value
+    (and for the min-average the production's solutions at its nodes, else None)."""
     from .design import measure_of
     from .statics import solve_poses
     at = mechanism_of(mech, values, sp_.spring_free)
@@ -472,8 +473,9 @@ def _check(mech, sp_, values, objective, measure, model="linear"):
         qsol = solve_poses(at, qs, qp, model=model)
         value = float(measure_of(qsol.tensions, measure) @ w)
     else:
+        qsol = None
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
-    return (at, sols, meas, value, *held_tensions(at, sols, model))
+    return (at, sols, meas, value, *held_tensions(at, sols, model), qsol)
 
 
 def check_grid(mech: Mechanism):
@@ -697,7 +699,11 @@ def pinned_sets(at: Mechanism, model: str, poses: np.ndarray, nh: int) -> np.nda
     if nh == 0 or poses.shape[1] == 0:
         return np.zeros((nh, poses.shape[1]))
     from .statics import solve_poses
-    sols = solve_poses(at, poses[0], poses[1], model=model)
+    return pinned_sets_of(at, solve_poses(at, poses[0], poses[1], model=model))
+
+
+def pinned_sets_of(at: Mechanism, sols) -> np.ndarray:
+    """pinned_sets from the production's solutions `sols` of the designed mechanism `at`."""
     lim = at.limits
     high = math.inf if lim.tension_max is None else lim.tension_max
     within = sols.success & np.all((sols.tensions >= lim.tension_min - PINNED_TOL)
@@ -931,7 +937,13 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
-        at, sols, meas, grid_value, held, newton = _check(mech, sp_, values, objective, measure, model)
+        at, sols, meas, grid_value, held, newton, node_sols = _check(mech, sp_, values, objective, measure, model)
+        if nh:
+            # The check's poses (most held poses are the grid's; the min-average's nodes) have
+            # their pinned sets at this design from its solutions: pinned_of solves only the rest.
+            for solved in (sols, node_sols):
+                if solved is not None:
+                    pinned_at.update(zip(zip(solved.theta_s, solved.theta_p), pinned_sets_of(at, solved).T))
         # The blocks held the production's distribution where their pinned sets are still its
         # active sets at the new design: else the NLP runs again with the new ones.
         repinned = any((a != b).any() for a, b in zip(pinned_of(at, families, on), pinned))
