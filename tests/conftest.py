@@ -180,23 +180,24 @@ def hex6():
     return load_config(ROOT / "configs" / "hex60_codesign.yaml").replace(rod_nodes=10)
 
 
-def rod_judged(mech, values, measure="max"):
-    """An independent evaluation by the production rod: the check grid solved (the general one;
-    design.py's on the paper's layout), the limits by limits.margins, the pose-free limits by
-    hand, the average by the production rod (statics.solve_poses: under min-norm its tensions
-    bounded where they would leave their limits) at the quadrature's nodes (codesign.nodes: the
-    general one; the paper's 16 x 16 Gauss-Legendre). Returns (value, feasible)."""
+def judged(mech, values, measure="max", model="rod"):
+    """An independent evaluation by the production solve of the spine `model`: the check grid
+    solved (the general one; design.py's on the paper's layout), the limits by limits.margins, the
+    pose-free limits by hand, the average by the production (statics.solve_poses: under min-norm
+    its tensions bounded where they would leave their limits) at the quadrature's nodes
+    (codesign.nodes: the general one; the paper's 16 x 16 Gauss-Legendre). Returns (value,
+    feasible); the value is NaN where a node is unsolved."""
     import math
     from neckopt import codesign, statics
     from neckopt.design import _check_grid, general_check_grid, measure_of
     at = codesign.mechanism_of(mech, values, True)
     sp = at.spring
-    s = statics.solve_poses(at, *(_check_grid(at) if at.is_paper_layout else general_check_grid(at)), model="rod")
+    s = statics.solve_poses(at, *(_check_grid(at) if at.is_paper_layout else general_check_grid(at)), model=model)
     F2 = sp.rate * (sp.free_length - at.t0)
     index = 2 * sp.coil_radius / sp.wire_diameter
     ok = (s.success.all() and s.feasible.all() and F2 >= mech.min_compression * (1 - 1e-9)
           and 4 * math.pi ** 2 * sp.beta0 / (sp.free_length * at.t0) >= mech.limits.buckling_margin * F2
           and mech.spring_index_bounds[0] <= index <= mech.spring_index_bounds[1])
     qs, qp, weights = codesign.nodes(at, measure)
-    T = statics.solve_poses(at, qs, qp, model="rod").tensions
+    T = statics.solve_poses(at, qs, qp, model=model).tensions
     return float(measure_of(T, measure) @ weights), bool(ok)

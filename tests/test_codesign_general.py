@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import (ROOT, bending_from_rows, codesign_config, design_x, layout_angles, neighbours,
+from conftest import (ROOT, bending_from_rows, codesign_config, design_x, judged, layout_angles, neighbours,
                       slot_jacobians_match_differences, spine_rows_3d)
 from neckopt import codesign, codesign_pose, limits, statics
 from neckopt.config import InputError
@@ -254,16 +254,6 @@ def test_average_codesign_is_the_production_quadrature(tri):
     assert res.limits["binding_limits"] == []
 
 
-def _production_average(mech, values, measure):
-    """The production's quadrature (statics.solve_poses at codesign.nodes: under min-norm its
-    tensions bounded where they would leave their limits) and its feasibility (_feasible)."""
-    from neckopt.design import measure_of
-    at, ok = _feasible(mech, values)
-    ts, tp, w = codesign.nodes(mech, measure)
-    s = statics.solve_poses(at, ts, tp)
-    return float(measure_of(s.tensions, measure) @ w), ok and bool(s.success.all()), s
-
-
 def test_six_cable_average_pins_cables_at_their_limit__the_production_s_value():
     """configs/hex60_codesign.yaml's min-average T_sum (linear spine, min-norm; from the config's
     design): at its optimum the production's distribution holds cables at tension_min at some of
@@ -273,20 +263,21 @@ def test_six_cable_average_pins_cables_at_their_limit__the_production_s_value():
     no better."""
     res = codesign._codesign(HEX, "average", "sum", 20, "linear", codesign.start_values(HEX))
     assert res.success, res.message
-    value, ok, s = _production_average(HEX, res.variables, "sum")
+    value, ok = judged(HEX, res.variables, "sum", "linear")
     assert ok and res.value == pytest.approx(value, rel=1e-9)
     assert res.limits["binding_limits"] == []
+    at = codesign.mechanism_of(HEX, res.variables, True)
+    s = statics.solve_poses(at, *codesign.nodes(HEX, "sum")[:2])
     pinned = np.isclose(s.tensions.min(axis=1), HEX.limits.tension_min, atol=1e-7)
     assert pinned.sum() >= 4
-    at = codesign.mechanism_of(HEX, res.variables, True)
     free, _ = general_tensions(at, "linear", general_kind(at, "linear", None)[1], s.theta_s, s.theta_p,
                                [at.base_radius], [at.platform_radius])
     assert (free[0][pinned].min(axis=1) < HEX.limits.tension_min - 1e-6).all()     # Newton's, unbounded
     rng = np.random.default_rng(3)
     tried = 0
     for v in neighbours(HEX, codesign.space(HEX), res.variables, rng, 8):
-        nv, ok, _ = _production_average(HEX, v, "sum")
-        if ok:
+        nv, ok = judged(HEX, v, "sum", "linear")
+        if ok and math.isfinite(nv):
             tried += 1
             assert nv >= res.value * (1 - 1e-9)
     assert tried >= 4

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import neckopt
-from conftest import (ROOT, bending_from_rows, design_x, neighbours, rod_judged, slot_jacobians_match_differences,
+from conftest import (ROOT, bending_from_rows, design_x, judged, neighbours, slot_jacobians_match_differences,
                       spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, formulation, limits, statics
 from neckopt.config import InputError
@@ -148,16 +148,16 @@ def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_bette
     better."""
     tri, res = request.getfixturevalue(layout), request.getfixturevalue(f"{layout}_rod_optimum")
     assert res.model == "rod" and res.objective == "average"
-    value, ok = rod_judged(tri, res.variables)
+    value, ok = judged(tri, res.variables)
     assert ok and value == pytest.approx(res.value, rel=1e-9)
     assert res.limits["binding_limits"] == []
     linear = codesign.codesign(tri, "average", "max")
     assert linear.success
-    assert rod_judged(tri, linear.variables)[0] >= res.value * (1 - 1e-9)
+    assert judged(tri, linear.variables)[0] >= res.value * (1 - 1e-9)
     rng = np.random.default_rng(11)
     tried = 0
     for v in neighbours(tri, codesign.space(tri), res.variables, rng, 8):
-        value, ok = rod_judged(tri, v)
+        value, ok = judged(tri, v)
         if ok:
             tried += 1
             assert value >= res.value * (1 - 1e-9)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import rod_judged
+from conftest import judged
 from neckopt import codesign
 
 
@@ -17,15 +17,15 @@ def test_rod_min_average_on_six_cables__judged_by_the_production_rod(hex6):
     its design (1e-9), where the production holds cables at tension_min. The linear co-design's
     design (its start) is not feasible under the rod: its spring, compressed 1 mm at t0, loses
     that as the rod bends, and its min-norm tensions fall below zero. (No random neighbours here:
-    rod_judged's check grid costs ~1 min a design.)"""
+    judged's check grid costs ~1 min a design.)"""
     res = codesign.codesign(hex6, "average", "sum", model="rod")
     assert res.success, res.message
     assert res.model == "rod" and res.objective == "average"
-    value, ok = rod_judged(hex6, res.variables, "sum")
+    value, ok = judged(hex6, res.variables, "sum")
     assert ok and value == pytest.approx(res.value, rel=1e-9)
     assert res.limits["binding_limits"] == []
     at = codesign.mechanism_of(hex6, res.variables, True)
     assert codesign.pinned_sets(at, "rod", np.array(codesign.nodes(hex6, "sum")[:2]), 12)[:6].any()
     linear = codesign.codesign(hex6, "average", "sum")
     assert linear.success
-    assert linear.variables["free_length"] - hex6.t0 < 1.1e-3 and not rod_judged(hex6, linear.variables, "sum")[1]
+    assert linear.variables["free_length"] - hex6.t0 < 1.1e-3 and not judged(hex6, linear.variables, "sum")[1]
