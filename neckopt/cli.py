@@ -376,7 +376,8 @@ def _cmd_codesign(args, mech) -> int:
     api.codesign_space(mech)
     if args.out:
         api.check_output_dir(args.out, ("codesign.json",))
-    res = api.codesign(mech, args.objective, args.measure, model=args.model or "linear")
+    res = api.codesign(mech, args.objective, args.measure, model=args.model or "linear",
+                       progress=api.Progress(f"co-design {mech.name}").note)
     record = res.to_dict()
     if args.out:
         api.write_files(args.out, {"codesign.json": api.to_json(record)})

@@ -67,7 +67,7 @@ import numpy as np
 from . import limits
 from .codesign_pose import (CABLE_ALLOWANCE, CLEARANCE_ALLOWANCE, STRESS_ALLOWANCE, block_box, block_size, cable_pair,
                             init_block, pairs, pinned_size, pose_q, shared_blocks, state, tensions)
-from .config import SPRING_VARIABLES, InputError, Mechanism, Spring
+from .config import MEASURES, SPRING_VARIABLES, InputError, Mechanism, Spring
 from .design import is_held, unheld
 from .problem import nlp_solver, nlp_variant, solver_iterations, solver_status
 from .result import json_float
@@ -97,19 +97,8 @@ JIT = False
 ROD_JIT = True
 OBJECTIVES = ("minmax", "average")
 #: The spines the co-design's NLP carries: the linear on every layout, the elastica where the
-#: planar distribution exists, the rod's min-average on every layout and its min-max on three
-#: cables and on the paper's layout (check_options).
+#: planar distribution exists, the rod on every layout (check_options).
 MODELS = ("linear", "elastica", "rod")
-#: Why the rod's min-max is not offered on redundant layouts other than the paper's. There its
-#: blocks are the min-norm's KKT system through the rod's integration: the NLP's Hessian holds
-#: third derivatives of the RK4 steps (C of 31-38 MB, ~7 min to compile at hex60_codesign). Its
-#: min-average solves (at hex60_codesign with the rod in 10 steps, as tested: 52.432588 N of
-#: T_sum in five rounds, its pinned sets growing to 11 cables; measured before pinned sets, with
-#: 40 steps: 53.400988 N in one round, ~6 min warm and ~13 min cold).
-ROD_KKT = ("not offered: on redundant layouts the rod's blocks are the min-norm's KKT system through its "
-           "integration, and its min-max there was not brought to converge in a testable time "
-           "(hex60_codesign, T_max: a limited-memory Hessian failed it, Restoration_Failed; the exact one had not "
-           "ended after 22 min, 6 of them its compile)")
 #: The rod's min-max: IPOPT's adaptive barrier (with the monotone one the warm and the cold starts
 #: of the exchange's 2nd round ran to 500 iterations through restoration phases at tri120 and the
 #: prototype, where the rod's worst pose moves from the largest bend to a small one).
@@ -475,7 +464,7 @@ def _check(mech, sp_, values, objective, measure, model="linear"):
     else:
         qsol = None
         value = float(np.nanmax(meas)) if sols.success.all() else math.inf
-    return (at, sols, meas, value, *held_tensions(at, sols, model), qsol)
+    return at, sols, meas, value, qsol
 
 
 def check_grid(mech: Mechanism):
@@ -488,20 +477,6 @@ def nodes(mech: Mechanism, measure: str):
     """(theta_s, theta_p, weights) of the average: design.py's quadrature of the layout."""
     from .design import GENERAL_NODES, general_nodes, quadrature
     return quadrature(mech, 16, 16) if mech.is_paper_layout else general_nodes(mech, *GENERAL_NODES[measure])
-
-
-def held_tensions(at: Mechanism, sols, model: str = "linear") -> tuple:
-    """(T, newton): the tensions the NLP's blocks hold at the check poses -- the production's
-    (under min-norm on a redundant layout the KKT blocks' with their pinned sets, pinned_sets) --
-    and off the paper's layout design.py's Newton tensions and blocks there (the worst-pose
-    search's start; None on the paper's layout, whose rod blocks hold the production's planar
-    tensions: _continuous_worst solves Newton's where the search needs them)."""
-    from .design import general_kind, general_tensions
-    if at.is_paper_layout:
-        return sols.tensions, None
-    kind = general_kind(at, model, None)[1]
-    T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [at.base_radius], [at.platform_radius])
-    return sols.tensions, (T[0], W)
 
 
 def check_text(mech: Mechanism) -> str:
@@ -517,13 +492,14 @@ def _pose(sols, k):
     return float(sols.theta_s[k]), float(sols.theta_p[k])
 
 
-def _worst_poses(mech, sols, meas, T, objective, active, value):
+def _worst_poses(mech, sols, meas, objective, active, value):
     """(poses, dispute): the check-grid poses to add to the tension slots -- the largest measure
-    (min-max), the worst tension-limit violation of the held tensions T (held_tensions), a pose
+    (min-max), the worst tension-limit violation of the production's tensions (which the blocks
+    hold: under min-norm on a redundant layout the KKT blocks' with their pinned sets), a pose
     without equilibrium -- and why the exchange cannot go on where one of the first two is held
     already (the NLP keeps it within its level and limits there; the production does not), else ''."""
     add, why = [], {}
-    lim = mech.limits
+    lim, T = mech.limits, sols.tensions
     if objective == "minmax":
         k = int(np.nanargmax(np.where(sols.success, meas, np.inf)))
         if not sols.success[k] or meas[k] > value * (1 + 1e-7) + 1e-9:
@@ -565,22 +541,31 @@ def _lost_pose(sols, active) -> str:
             f"{math.degrees(sols.theta_p[k]):.4g} deg: {why})")
 
 
-def _continuous_worst(at: Mechanism, measure: str, sols, model: str, newton) -> tuple[float, float, float]:
+def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[float, float, float]:
     """(value, theta_s, theta_p): the largest measure near the check grid's worst poses, by the
-    production worst-pose search (design._continuous_max, the paper's closed form and elastica; else
-    design._general_worst, within a cell of design.py's general check grid, from held_tensions'
-    Newton tensions and blocks, solved here for the rod on the paper's layout) at the designed
-    mechanism `at`."""
-    from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions
-    if uses_general(at, model, None):
-        a, b = at.base_radius, at.platform_radius
-        kind = general_kind(at, model, None)[1]
-        if newton is None:           # the rod on the paper's layout (held_tensions)
-            T, W = general_tensions(at, model, kind, sols.theta_s, sols.theta_p, [a], [b])
-            newton = (T[0], W)
-        return _general_worst(at, measure, model, kind, a, b, sols.theta_s, sols.theta_p, *newton, _cell(at))
-    return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
-                           sols.theta_p, sols.tensions)
+    production worst-pose search (design._continuous_max, the paper's closed form and elastica) or,
+    off it, design._general_worst (a local search within a cell of design.py's general check grid
+    on Newton's unbounded distribution, from the two worst poses of the production's, `sols`),
+    whose pose the production then solves: where its bounded min-norm holds a cable at a limit,
+    Newton's measure is not the production's, and the value is always the production's."""
+    from .design import _cell, _continuous_max, _general_worst, general_kind, general_tensions, measure_of
+    from .statics import solve_poses
+    if not uses_general(at, model, None):
+        return _continuous_max(at, measure, model, at.base_radius, at.platform_radius, sols.theta_s,
+                               sols.theta_p, sols.tensions)
+    a, b = at.base_radius, at.platform_radius
+    kind = general_kind(at, model, None)[1]
+    grid = np.where(sols.success, measure_of(sols.tensions, measure), -np.inf)
+    worst = np.argsort(-grid)[:2]
+    best = (float(grid[worst[0]]), float(sols.theta_s[worst[0]]), float(sols.theta_p[worst[0]]))
+    ts, tp = sols.theta_s[worst], sols.theta_p[worst]
+    T, W = general_tensions(at, model, kind, ts, tp, [a], [b])
+    _, s_, p_ = _general_worst(at, measure, model, kind, a, b, ts, tp, T[0], W, _cell(at))
+    if (s_, p_) != best[1:]:
+        found = solve_poses(at, [s_], [p_], model=model)
+        if found.success[0] and measure_of(found.tensions, measure)[0] > best[0]:
+            best = (float(measure_of(found.tensions, measure)[0]), s_, p_)
+    return best
 
 
 def _spine_worst(sols, active):
@@ -719,14 +704,17 @@ def pinned_sets_of(at: Mechanism, sols) -> np.ndarray:
 def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None,
                   measure: str | None = None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
-    layout's default) on this layout: the linear spine everywhere under the layout's default
-    distribution (the paper's planar one, SPEC 2; min-norm elsewhere, its blocks with their pinned
-    sets, pinned_sets); the elastica under the planar distribution, on the paper's
-    layout and on the others where planar exists (general.planar_exists); the rod's min-average on
-    every layout (the paper's under its planar distribution), its min-max on three cables and on
-    the paper's layout (ROD_KKT); `objective` None is codesign's default, the min-max."""
+    layout's default) on this layout, `objective` and `measure` (None: codesign's defaults) being
+    known: the linear spine and the rod everywhere under the layout's default distribution (the
+    paper's planar one, SPEC 2; min-norm elsewhere, its blocks with their pinned sets,
+    pinned_sets); the elastica under the planar distribution, on the paper's layout and on the
+    others where planar exists (general.planar_exists)."""
     from .distribution import default_distribution
     from .general import planar_exists
+    if objective not in (None, *OBJECTIVES):
+        raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
+    if measure not in (None, *MEASURES):
+        raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
     model = model or "linear"
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
@@ -740,10 +728,6 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
             raise InputError(f"distribution {distribution!r}: the elastica's co-design runs under the planar "
                              "distribution only")
         return
-    if model == "rod" and (objective or "minmax") == "minmax" and mech.n_cables > 3 and not mech.is_paper_layout:
-        raise InputError(f"objective 'minmax', model 'rod' on {mech.name} ({mech.n_cables} cables): {ROD_KKT}; "
-                         "the rod's min-max runs on three cables and on the paper's layout (square blocks); use "
-                         "objective 'average' or model 'linear'")
     own = default_distribution(mech)
     if distribution not in (None, own):
         raise InputError(f"distribution {distribution!r}: the co-design of {mech.name} runs under its layout's "
@@ -751,7 +735,8 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
 
 
 def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
-             max_rounds: int = 20, model: str = "linear") -> CodesignResult:
+             max_rounds: int = 20, model: str = "linear", start_from: CodesignResult | None = None,
+             progress=None) -> CodesignResult:
     """The optimal radii and spring of a config's co-design space (module docstring).
 
     Parameters
@@ -762,13 +747,18 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     model : the spine, "linear" (the closed form; the general linear spine off the paper's layout)
         or "elastica" (each pose of the NLP carries the collocated (18) as a block of unknowns and
         equations, the spring symbolic, under the planar distribution: the paper's layout and the
-        others where planar exists; it starts from the linear co-design's optimum, whose IPOPT
-        iterations and seconds the result includes, not its rounds; its min-average of T_max on
-        more than four cables in two stages, LEXICOGRAPHIC), or "rod" (each pose a block
-        of the rod's unknowns held to its balance and RK4 tip conditions, the spring symbolic
-        (on more than three cables off the paper's layout with the min-norm's KKT system; on
-        the paper's layout under its planar distribution); started likewise; its min-max in two
-        stages, LEXICOGRAPHIC, on three cables and the paper's layout only, ROD_KKT).
+        others where planar exists; its min-average of T_max on more than four cables in two
+        stages, LEXICOGRAPHIC), or "rod" (each pose a block of the rod's unknowns held to its
+        balance and RK4 tip conditions, the spring symbolic; on more than three cables off the
+        paper's layout with the min-norm's KKT system, on the paper's layout under its planar
+        distribution; its min-max in two stages, LEXICOGRAPHIC). Both start from a co-design
+        of the linear spine or the rod (_base), whose IPOPT iterations the result includes, not
+        its rounds or seconds.
+    start_from : a successful co-design of this config (any spine, objective, measure) to start
+        from -- its design, held poses and cable cuts -- in place of the config's design and
+        _base's co-design.
+    progress : called with a line of text after each round of the exchange (its co-design, its
+        round, the NLP's value, the poses held), the starting co-design's rounds included.
     The linear spine runs in one stage (the tie-break along) and, where IPOPT fails it, again in
     two (LEXICOGRAPHIC), the message naming the first failure.
     The NLP starts from the config's own design (clipped to the bounds); off the paper's layout
@@ -776,21 +766,24 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     objectives have several local minima in (a, b): hex60's min-max T_sum 69.528 N at the config's
     start, 69.488 N at the other), and the better optimum is returned.
     """
-    from .design import MEASURES, design
-    if objective not in OBJECTIVES:
-        raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
-    if measure not in MEASURES:
-        raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
+    from .design import design
     check_options(mech, model, None, objective, measure)
+    if start_from is not None:
+        if not start_from.success or start_from.free != space(mech).free:
+            raise InputError(f"start_from: expected a successful co-design of {mech.name} with the free variables "
+                             f"{', '.join(space(mech).free)} (got {start_from.status}, "
+                             f"{', '.join(start_from.free)})")
+        return _codesign(mech, objective, measure, max_rounds, model, start_from.variables, start_from, progress)
     if mech.is_paper_layout or model != "linear":
         # The elastica's starts from the linear co-design's optimum, which took the better start.
-        return _codesign(mech, objective, measure, max_rounds, model, start_values(mech))
+        return _codesign(mech, objective, measure, max_rounds, model, start_values(mech), progress=progress)
     t_start = time.perf_counter()
-    runs = [_codesign(mech, objective, measure, max_rounds, model, start_values(mech))]
+    runs = [_codesign(mech, objective, measure, max_rounds, model, start_values(mech), progress=progress)]
     radii = design(mech.replace(spring_bounds=()), objective, measure)
     if radii.status in ("solved", "acceptable"):
         runs.append(_codesign(mech, objective, measure, max_rounds, model,
-                              {**start_values(mech), "base_radius": radii.a, "platform_radius": radii.b}))
+                              {**start_values(mech), "base_radius": radii.a, "platform_radius": radii.b},
+                              progress=progress))
     best = min((r for r in runs if r.success), key=lambda r: r.value, default=runs[0])
     return dataclasses.replace(best, iterations=sum(r.iterations for r in runs),
                                seconds=round(time.perf_counter() - t_start, 3),
@@ -798,16 +791,30 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
                                        + (", the general radii design's (a, b))" if len(runs) > 1 else ")"))
 
 
+def _base(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str, progress=None) -> tuple:
+    """The co-design the NLP of the elastica or the rod starts from, and its name: the linear
+    co-design of the same objective and measure (fast, its optimum close) -- but for the rod's
+    min-max on the general KKT blocks (pinned_size: more than three cables off the paper's layout)
+    the rod's min-average of the same measure. From the linear's optimum there, where the rod's
+    min-norm tensions fall below zero (hex60_codesign: its spring, compressed 1 mm at t0, loses
+    that as the rod's arc lengthens), IPOPT failed the rod's min-max with the limited-memory
+    Hessian (Restoration_Failed, T_max) and had not ended after 22 min with the exact one; from
+    the min-average's (T_sum, the rod in 10 steps) it took three rounds, ~11 min."""
+    if model == "rod" and objective == "minmax" and pinned_size(mech, model):
+        return codesign(mech, "average", measure, max_rounds, model, progress=progress), "the rod's min-average"
+    return codesign(mech, objective, measure, max_rounds, progress=progress), "the linear co-design"
+
+
 def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str,
-              start: dict) -> CodesignResult:
-    """codesign from the design `start` (co-design variables; clipped to the bounds): in two stages
-    where lexicographic, else in one -- and on the linear spine, where IPOPT fails that one stage,
-    again in two (LEXICOGRAPHIC's note)."""
+              start: dict, start_from: CodesignResult | None = None, progress=None) -> CodesignResult:
+    """codesign from the design `start` (co-design variables; clipped to the bounds) or from the
+    co-design `start_from`: in two stages where lexicographic, else in one -- and on the linear
+    spine, where IPOPT fails that one stage, again in two (LEXICOGRAPHIC's note)."""
     two = lexicographic(mech, objective, measure, model)
-    res = _exchange(mech, objective, measure, max_rounds, model, start, two)
+    res = _exchange(mech, objective, measure, max_rounds, model, start, two, start_from, progress)
     if two or model != "linear" or not res.message.startswith(IPOPT_FAILED):
         return res
-    again = _exchange(mech, objective, measure, max_rounds, model, start, True)
+    again = _exchange(mech, objective, measure, max_rounds, model, start, True, start_from, progress)
     return dataclasses.replace(again, iterations=res.iterations + again.iterations,
                                seconds=round(res.seconds + again.seconds, 3),
                                message=f"{again.message} (in two stages, LEXICOGRAPHIC: the one stage failed, "
@@ -815,8 +822,9 @@ def _codesign(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
 
 
 def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, model: str, start: dict,
-              two_stage: bool) -> CodesignResult:
-    """The exchange method from `start`, in two stages (LEXICOGRAPHIC) or one (c = (1, TIE_BREAK))."""
+              two_stage: bool, start_from: CodesignResult | None = None, progress=None) -> CodesignResult:
+    """The exchange method from `start` or the co-design `start_from`, in two stages
+    (LEXICOGRAPHIC) or one (c = (1, TIE_BREAK))."""
     from .design import rotation_order
     t_start = time.perf_counter()
     sp_ = space(mech)
@@ -824,17 +832,17 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     period = math.pi / 2 if mech.is_paper_layout else 2 * math.pi / rotation_order(mech)
     active = [(f * period, mech.theta_p_max) for f in (0.0, 0.5, 0.25)]
     first, begun, iterations, cable_active = start, "", 0, []
-    if model != "linear":
-        # The linear co-design is fast and its optimum close: the elastica's NLP (a block of
-        # unknowns per pose, in CasADi's VM) starts from its design and its active poses.
-        lin = codesign(mech, objective, measure, max_rounds)
-        iterations = lin.iterations
-        if lin.success:
-            first = lin.variables
-            active = list(dict.fromkeys([*active, *lin.active_poses]))[:CAPACITY]
-            cable_active = list(lin.cable_cuts)
-        else:
-            begun = f" (from the config's design: the linear co-design to start from {lin.status})"
+    base = start_from
+    if base is None and model != "linear":
+        # A block of unknowns per pose: the NLP starts from a faster co-design's design and active poses.
+        base, what = _base(mech, objective, measure, max_rounds, model, progress)
+        iterations = base.iterations
+        if not base.success:
+            begun = f" (from the config's design: {what} to start from {base.status})"
+    if base is not None and base.success:
+        first = base.variables
+        active = list(dict.fromkeys([*active, *base.active_poses]))[:CAPACITY]
+        cable_active = list(base.cable_cuts)
     if model == "rod" and objective == "minmax":
         active = list(dict.fromkeys([STRAIGHT, *active]))[:CAPACITY]
     x0 = np.array([min(max(first[n], lo), hi) / SCALE[n] for n, lo, hi in zip(sp_.free, sp_.lower, sp_.upper)])
@@ -932,12 +940,16 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         values = sp_.values(x[:len(x0)] * scale)
         pinned_at.clear()
         value = (float(sol["f"]) - weight[1] * _wire_volume(values) / _wire_volume(start_values(mech))) / weight[0]
+        if progress is not None:
+            progress(f"{objective} T_{measure}, {model}: round {rounds}, {status}, {value:.6f} N, "
+                     f"{len(active) + len(spine_active) + len(cable_active)} poses held, "
+                     f"{time.perf_counter() - t_start:.0f} s")
         if status not in ("solved", "acceptable"):
             message = f"{IPOPT_FAILED}{status} in round {rounds}" + (
                 f" (with the cables held {mech.limits.cable_diameter * 1e3:g} mm apart, limits.cable_diameter, "
                 f"at {len(cable_active)} poses)" if cable_active else "")
             break
-        at, sols, meas, grid_value, held, newton, node_sols = _check(mech, sp_, values, objective, measure, model)
+        at, sols, meas, grid_value, node_sols = _check(mech, sp_, values, objective, measure, model)
         if nh:
             # The check's poses (most held poses are the grid's; the min-average's nodes) have
             # their pinned sets at this design from its solutions: pinned_of solves only the rest.
@@ -951,11 +963,11 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         if lost:
             status, message = "failed", f"{lost} (round {rounds})"
             break
-        new, dispute = _worst_poses(mech, sols, meas, held, objective, active, value)
+        new, dispute = _worst_poses(mech, sols, meas, objective, active, value)
         seen = float(np.nanmax(np.where(sols.success, meas, -np.inf)))
         if objective == "minmax" and not new and not dispute:
             # Between the grid's poses: design.py's local worst-pose search at the design.
-            continuous = _continuous_worst(at, measure, sols, model, newton)
+            continuous = _continuous_worst(at, measure, sols, model)
             continuous_value = continuous[0]
             if continuous[0] > value * (1 + 1e-7) + 1e-9:
                 if is_held(continuous[1:], active):

@@ -303,6 +303,12 @@ class Progress:
         self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}{end}")
         self.stream.flush()
 
+    def note(self, text: str) -> None:
+        """A line of its own, for runs whose length is not known ahead (the co-design's rounds)."""
+        if self.enabled:
+            self.stream.write(f"{self.label}: {text}\n")
+            self.stream.flush()
+
 
 def workspace_columns(n: int) -> list[str]:
     """poses.csv's columns for n cables: the paper's first, in their places, then SPEC 5's

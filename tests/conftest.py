@@ -201,3 +201,39 @@ def judged(mech, values, measure="max", model="rod"):
     qs, qp, weights = codesign.nodes(at, measure)
     T = statics.solve_poses(at, qs, qp, model=model).tensions
     return float(measure_of(T, measure) @ weights), bool(ok)
+
+
+def rod_min_max_meets_the_straight_bound(mech, res, measure):
+    """The rod's min-max co-design `res` against its lower bound by hand: bending relieves the
+    spring's compression under the rod (its ends held t0 apart, its arc longer), so the worst pose
+    is near the straight spring, where the cables' axial components carry F2 - m g, and T_sum >=
+    F2 - m g >= min_compression - m g, T_max >= that / N, for every design the co-design may
+    choose. Its first stage (LEXICOGRAPHIC; its message states the value) meets the bound to
+    1e-9 N, its second takes the least wire volume with the measure within TIE_BREAK of it at
+    the held poses: the value lies within TIE_BREAK of the bound, the straight pose's production
+    measure (its F2 = K (l0 - t0)) between the bound and the value, no check pose and no local
+    search finds more than the value (1e-7), and every limit holds."""
+    import re
+    import numpy as np
+    from neckopt import codesign, statics
+    from neckopt.design import _check_grid, general_check_grid, measure_of
+    assert res.success, res.message
+    assert res.model == "rod" and res.objective == "minmax"
+    m, _ = mech.payload.nominal
+    bound = (mech.min_compression - m * mech.gravity) / (mech.n_cables if measure == "max" else 1)
+    stages = re.search(rf"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with "
+                       rf"T_{measure} within", res.message)
+    assert stages, res.message
+    first = float(stages.group(1))                          # printed to 1e-9 N
+    assert first == pytest.approx(bound, abs=1e-9)
+    assert bound - 1e-9 <= res.value <= first + codesign.TIE_BREAK + 1e-9
+    at = codesign.mechanism_of(mech, res.variables, True)
+    straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")
+    assert straight.success.all()
+    np.testing.assert_allclose(straight.F2, at.spring.rate * (at.spring.free_length - at.t0), rtol=1e-9)
+    assert bound - 1e-9 <= measure_of(straight.tensions, measure).max() <= res.value + 1e-9
+    s = statics.solve_poses(at, *(_check_grid(at) if mech.is_paper_layout else general_check_grid(at)), model="rod")
+    assert s.success.all() and s.feasible.all()
+    assert np.nanmax(measure_of(s.tensions, measure)) <= res.value * (1 + 1e-7)
+    assert res.continuous_value <= res.value * (1 + 1e-7)
+    assert res.limits["binding_limits"] == []

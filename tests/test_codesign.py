@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -158,6 +159,23 @@ def test_optimum_meets_every_limit_and_beats_the_config(mech, optimum):
     assert config_ok and optimum.value < config_value
     assert optimum.limits["binding_limits"] == []
     assert "min_compression" in optimum.active_constraints
+
+
+def test_progress_notes_each_round__on_a_terminal_only(mech, optimum):
+    """codesign's progress: a line after each round of the exchange, the last with the result's
+    round and value; report.Progress.note (the CLI's) writes it to a terminal only."""
+    import io
+    from neckopt.report import Progress
+    lines = []
+    res = codesign.codesign(mech, "minmax", "max", progress=lines.append)
+    assert res.value == optimum.value and len(lines) == res.rounds
+    assert re.fullmatch(rf"minmax T_max, linear: round {res.rounds}, (solved|acceptable), {res.value:.6f} N, "
+                        r"\d+ poses held, \d+ s", lines[-1]), lines[-1]
+    tty, pipe = io.StringIO(), io.StringIO()
+    tty.isatty = lambda: True
+    for stream in (tty, pipe):
+        Progress("co-design gao2012", stream=stream).note(lines[0])
+    assert tty.getvalue() == f"co-design gao2012: {lines[0]}\n" and pipe.getvalue() == ""
 
 
 def test_no_feasible_neighbour_is_better(mech, optimum):

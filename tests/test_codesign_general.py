@@ -320,20 +320,22 @@ def test_cable_distance_sets_the_six_cable_optimum(tmp_path_factory):
 
 def test_other_spines_on_general_layouts_are_refused(mech):
     """The elastica (the planar graph form) where the planar distribution does not exist -- three
-    cables; on six it runs (tests/test_codesign_planar.py); the rod's min-max on three cables (and
-    the paper's layout) only, its min-average everywhere (tests/test_codesign_rod.py); an unknown
-    spine everywhere."""
+    cables; on six it runs (tests/test_codesign_planar.py); the rod everywhere (its min-max on six:
+    tests/test_codesign_rod_six.py); an unknown spine, objective or measure everywhere, each one
+    line before any computation."""
     if mech.n_cables == 3:
         with pytest.raises(InputError, match="planar distribution, which does not exist"):
             codesign.codesign(mech, "minmax", "max", model="elastica")
-        codesign.check_options(mech, "rod", None)
     else:
         codesign.check_options(mech, "elastica", None)
-        codesign.check_options(mech, "rod", None, "average", "max")
-        with pytest.raises(InputError, match="objective 'minmax', model 'rod'.*three cables"):
-            codesign.codesign(mech, "minmax", "max", model="rod")
+    for objective in (None, *codesign.OBJECTIVES):
+        codesign.check_options(mech, "rod", None, objective, "max")
     with pytest.raises(InputError, match="spines"):
         codesign.codesign(mech, "minmax", "max", model="shooting")
+    with pytest.raises(InputError, match="objective 'worst': expected one of minmax, average"):
+        codesign.check_options(mech, "rod", None, "worst")
+    with pytest.raises(InputError, match="measure 'mean': expected one of sum, max"):
+        codesign.codesign(mech, "minmax", "mean", model="rod")
 
 
 def test_cli_codesigns_a_general_layout_under_its_own_distribution(capsys, tri_optimum):
@@ -389,7 +391,7 @@ def test_only_the_linear_spines_ipopt_failure_is_run_again(monkeypatch, mech, mo
     seconds added, the first failure named."""
     calls = []
 
-    def exchange(mech_, objective, measure, max_rounds, model_, start, two_stage):
+    def exchange(mech_, objective, measure, max_rounds, model_, start, two_stage, start_from=None):
         calls.append(two_stage)
         return _Run("solved in two" if two_stage else first)
     monkeypatch.setattr(codesign, "_exchange", exchange)

@@ -1,22 +1,21 @@
 """Co-design with the rod (issue 14), on three cables, on the paper's layout under its planar
 distribution and (the blocks) on six: the rod's pose blocks with the spring symbolic against the
 production rod and limits.py, exact derivatives, the optimum judged by the production rod and an
-independent search, and what is not offered refused (the six-cable co-design:
+independent search, and what is not offered refused (the six-cable co-designs:
 test_codesign_rod_six.py)."""
 from __future__ import annotations
 
+import dataclasses
 import math
-import re
 
 import numpy as np
 import pytest
 
 import neckopt
-from conftest import (ROOT, bending_from_rows, design_x, judged, neighbours, slot_jacobians_match_differences,
-                      spine_rows_3d)
+from conftest import (ROOT, bending_from_rows, design_x, judged, neighbours, rod_min_max_meets_the_straight_bound,
+                      slot_jacobians_match_differences, spine_rows_3d)
 from neckopt import api, codesign, codesign_pose, formulation, limits, statics
 from neckopt.config import InputError
-from neckopt.design import _check_grid, general_check_grid, measure_of
 
 #: Kept at the config's value where a test scales the design (free_length: t0 < l0 must hold).
 KEPT = ("active_coils", "free_length")
@@ -166,53 +165,38 @@ def test_rod_codesign__judged_by_the_production_rod__no_feasible_neighbour_bette
 
 @pytest.mark.parametrize("layout, measure", [("tri", "max"), ("paper", "max"), ("paper", "sum")])
 def test_rod_min_max__set_by_the_straight_spring__meets_its_lower_bound(request, layout, measure):
-    """Under the rod, bending relieves the spring's compression (its ends held t0 apart, its arc
-    longer), so at these co-designs the worst pose is near the straight spring, where the cables'
-    axial components carry F2 - m g: T_sum >= F2 - m g >= min_compression - m g and T_max >= that
-    / N for every design the co-design may choose (lower bounds by hand; at the straight pose the
-    symmetric layouts' tensions are equal). The rod's min-max runs in two stages: its first meets
-    the bound to 1e-9 N (its message states the value), its second takes the least wire volume
-    with the measure within TIE_BREAK of it at the held poses; so the value is within TIE_BREAK
-    of the bound, the straight pose's production measure (whose F2 is K (l0 - t0)) lies between
-    the bound and the value, no check pose and no local search finds more than the value (1e-7),
-    and every limit holds."""
+    """Under the rod, bending relieves the spring's compression: at these co-designs the worst pose
+    is near the straight spring, and the rod's min-max meets its lower bound by hand there
+    (conftest.rod_min_max_meets_the_straight_bound; at the straight pose the symmetric layouts'
+    tensions are equal; six cables: test_codesign_rod_six.py)."""
     mech = request.getfixturevalue(layout)
-    res = codesign.codesign(mech, "minmax", measure, model="rod")
-    assert res.success, res.message
-    m, _ = mech.payload.nominal
-    bound = (mech.min_compression - m * mech.gravity) / (mech.n_cables if measure == "max" else 1)
-    stages = re.search(rf"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with "
-                       rf"T_{measure} within", res.message)
-    assert stages, res.message
-    first = float(stages.group(1))                          # printed to 1e-9 N
-    assert first == pytest.approx(bound, abs=1e-9)
-    assert bound - 1e-9 <= res.value <= first + codesign.TIE_BREAK + 1e-9
-    at = codesign.mechanism_of(mech, res.variables, True)
-    straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")
-    assert straight.success.all()
-    np.testing.assert_allclose(straight.F2, at.spring.rate * (at.spring.free_length - at.t0), rtol=1e-9)
-    assert bound - 1e-9 <= measure_of(straight.tensions, measure).max() <= res.value + 1e-9
-    s = statics.solve_poses(at, *(_check_grid(at) if mech.is_paper_layout else general_check_grid(at)), model="rod")
-    assert s.success.all() and s.feasible.all()
-    assert np.nanmax(measure_of(s.tensions, measure)) <= res.value * (1 + 1e-7)
-    assert res.continuous_value <= res.value * (1 + 1e-7)
-    assert res.limits["binding_limits"] == []
+    rod_min_max_meets_the_straight_bound(mech, codesign.codesign(mech, "minmax", measure, model="rod"), measure)
 
 
-def test_rod_min_max_on_redundant_layouts_other_than_the_paper_s__refused(hex6, tri, paper):
-    """The rod's min-max on more than three cables off the paper's layout (codesign.ROD_KKT): one
-    line before any computation, by the API and the CLI's check (the objective None is the
-    min-max, codesign's default); its min-average there, and both on three cables and the
-    paper's layout, pass it."""
-    with pytest.raises(InputError, match="objective 'minmax', model 'rod' on hex60_codesign .6 cables.: not offered"):
-        codesign.codesign(hex6, "minmax", "max", model="rod")
-    for objective in ("minmax", None):
-        with pytest.raises(InputError, match="not offered"):
-            api.codesign_check(hex6, "rod", None, objective)
-    api.codesign_check(hex6, "rod", None, "average", "sum")
-    for mech in (tri, paper):
+def test_the_rod_s_min_max_starts_from_its_min_average_where_its_blocks_are_kkt(hex6, tri, paper, monkeypatch):
+    """codesign._base: the elastica's and the rod's NLPs start from the linear co-design of the
+    same objective and measure, but the rod's min-max on the general KKT blocks (six cables) from
+    the rod's min-average of the same measure (the linear's optimum is not feasible under the rod
+    there: test_codesign_rod_six.py). A start that did not succeed, or of another co-design
+    space, is refused in one line."""
+    calls = []
+    monkeypatch.setattr(codesign, "codesign", lambda mech, objective, measure, rounds, model="linear":
+                        calls.append((mech.name, objective, measure, model)))
+    for mech in (hex6, tri, paper):
         for objective in codesign.OBJECTIVES:
-            api.codesign_check(mech, "rod", None, objective, "sum")
+            codesign._base(mech, objective, "sum", 20, "rod")
+        codesign._base(mech, "minmax", "max", 20, "elastica")
+    assert calls == [("hex60_codesign", "average", "sum", "rod"), ("hex60_codesign", "average", "sum", "linear"),
+                     ("hex60_codesign", "minmax", "max", "linear")] + [
+                        (m.name, o, meas, "linear") for m in (tri, paper)
+                        for o, meas in (("minmax", "sum"), ("average", "sum"), ("minmax", "max"))]
+    monkeypatch.undo()
+    failed = codesign.CodesignResult("minmax", "max", {}, codesign.space(tri).free, math.nan, math.nan, {},
+                                     "failed", "", 0, 0, 0.0)
+    with pytest.raises(InputError, match="start_from: expected a successful co-design of tri120_codesign"):
+        codesign.codesign(tri, "minmax", "max", model="rod", start_from=failed)
+    with pytest.raises(InputError, match="with the free variables"):
+        codesign.codesign(tri, "minmax", "max", start_from=dataclasses.replace(failed, status="solved", free=()))
 
 
 def test_the_paper_path_s_scan_refuses_the_rod(paper):
