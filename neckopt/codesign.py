@@ -20,8 +20,9 @@ symbolic; started from the linear co-design's optimum), on the paper's layout wi
 distribution; on any other layout the general linear spine of SPEC 5, each pose a block held to
 the balance (1')-(2') and, for N > 3, the min-norm distribution's KKT system, or the elastica
 where the planar distribution exists (distribution.PlanarSystem's equations, for N > 4 their
-least sum T^2's KKT system), or the rod on three cables (its unknowns held to the balance and
-the RK4 tip conditions) -- the design quadrature and check grid design.py's general ones, over
+least sum T^2's KKT system), or the rod (its unknowns held to the balance and the RK4 tip
+conditions; for N > 3 with the min-norm's KKT system, its min-max started from its min-average,
+_base) -- the design quadrature and check grid design.py's general ones, over
 one period of the layout. The rod also runs on the paper's layout, each pose a block of its
 planar distribution's reduction (codesign_pose.paper_rod_block). On the paper's layout the
 elastica's and the rod's blocks do not depend on theta_s: the min-average holds one per theta_p
