@@ -561,6 +561,8 @@ def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[fl
     best = (float(grid[worst[0]]), float(sols.theta_s[worst[0]]), float(sols.theta_p[worst[0]]))
     ts, tp = sols.theta_s[worst], sols.theta_p[worst]
     T, W = general_tensions(at, model, kind, ts, tp, [a], [b])
+    if np.isnan(measure_of(T[0], measure)).all():
+        return best                  # Newton solved neither pose: no start for the search
     _, s_, p_ = _general_worst(at, measure, model, kind, a, b, ts, tp, T[0], W, _cell(at))
     if (s_, p_) != best[1:]:
         found = solve_poses(at, [s_], [p_], model=model)
@@ -757,7 +759,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
         its rounds or seconds.
     start_from : a successful co-design of this config (any spine, objective, measure) to start
         from -- its design, held poses and cable cuts -- in place of the config's design and
-        _base's co-design.
+        _base's co-design (one start, also for the linear spine off the paper's layout).
     progress : called with a line of text after each round of the exchange (its co-design, its
         round, the NLP's value, the poses held), the starting co-design's rounds included.
     The linear spine runs in one stage (the tie-break along) and, where IPOPT fails it, again in
