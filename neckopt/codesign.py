@@ -493,14 +493,14 @@ def _pose(sols, k):
     return float(sols.theta_s[k]), float(sols.theta_p[k])
 
 
-def _worst_poses(mech, sols, meas, objective, active, value):
+def _worst_poses(mech, sols, meas, T, objective, active, value):
     """(poses, dispute): the check-grid poses to add to the tension slots -- the largest measure
-    (min-max), the worst tension-limit violation of the production's tensions (which the blocks
+    (min-max), the worst tension-limit violation of the production's tensions T (which the blocks
     hold: under min-norm on a redundant layout the KKT blocks' with their pinned sets), a pose
     without equilibrium -- and why the exchange cannot go on where one of the first two is held
     already (the NLP keeps it within its level and limits there; the production does not), else ''."""
     add, why = [], {}
-    lim, T = mech.limits, sols.tensions
+    lim = mech.limits
     if objective == "minmax":
         k = int(np.nanargmax(np.where(sols.success, meas, np.inf)))
         if not sols.success[k] or meas[k] > value * (1 + 1e-7) + 1e-9:
@@ -966,7 +966,7 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
         if lost:
             status, message = "failed", f"{lost} (round {rounds})"
             break
-        new, dispute = _worst_poses(mech, sols, meas, objective, active, value)
+        new, dispute = _worst_poses(mech, sols, meas, sols.tensions, objective, active, value)
         seen = float(np.nanmax(np.where(sols.success, meas, -np.inf)))
         if objective == "minmax" and not new and not dispute:
             # Between the grid's poses: design.py's local worst-pose search at the design.

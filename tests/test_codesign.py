@@ -419,10 +419,10 @@ def test_cli_design_runs_the_codesign_and_refuses_bad_input(tmp_path):
     out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(bad), "--objective", "minmax",
                           "--measure", "max"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 2 and "flexural_rigidity" in out.stderr and len(out.stderr.strip().splitlines()) == 1
-    hexa = ROOT / "configs" / "hex60_codesign.yaml"        # the rod's min-max: three cables and the paper's layout
-    out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(hexa), "--objective", "minmax",
-                          "--measure", "max", "--model", "rod"], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 2 and "linear" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    tri = ROOT / "configs" / "tri120_codesign.yaml"        # the elastica: where the planar distribution exists
+    out = subprocess.run([sys.executable, "-m", "neckopt", "design", str(tri), "--objective", "minmax",
+                          "--measure", "max", "--model", "elastica"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2 and "planar distribution" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     raw = yaml.safe_load(CONFIG.read_text())
     raw["design"]["wire_diameter_bounds"] = [0.004, 0.002]
     bad.write_text(yaml.safe_dump(raw))
