@@ -704,6 +704,13 @@ def pinned_sets_of(at: Mechanism, sols) -> np.ndarray:
     return np.vstack([side.T, bound.T])
 
 
+def _known(objective, measure, optional: bool = False) -> None:
+    """InputError unless the objective and the measure are known (or None, where `optional`)."""
+    for name, value, known in (("objective", objective, OBJECTIVES), ("measure", measure, MEASURES)):
+        if value not in known and not (optional and value is None):
+            raise InputError(f"{name} {value!r}: expected one of {', '.join(known)}")
+
+
 def check_options(mech: Mechanism, model: str | None, distribution: str | None, objective: str | None = None,
                   measure: str | None = None) -> None:
     """InputError unless the co-design can run the spine `model` under `distribution` (None: the
@@ -714,10 +721,7 @@ def check_options(mech: Mechanism, model: str | None, distribution: str | None, 
     others where planar exists (general.planar_exists)."""
     from .distribution import default_distribution
     from .general import planar_exists
-    if objective not in (None, *OBJECTIVES):
-        raise InputError(f"objective {objective!r}: expected one of {', '.join(OBJECTIVES)}")
-    if measure not in (None, *MEASURES):
-        raise InputError(f"measure {measure!r}: expected one of {', '.join(MEASURES)}")
+    _known(objective, measure, optional=True)
     model = model or "linear"
     if model not in MODELS:
         raise InputError(f"model {model!r}: the co-design runs on the spines {', '.join(MODELS)}")
@@ -770,6 +774,7 @@ def codesign(mech: Mechanism, objective: str = "minmax", measure: str = "max",
     start, 69.488 N at the other), and the better optimum is returned.
     """
     from .design import design
+    _known(objective, measure)
     check_options(mech, model, None, objective, measure)
     if start_from is not None:
         if not start_from.success or start_from.free != space(mech).free:

@@ -336,6 +336,8 @@ def test_other_spines_on_general_layouts_are_refused(mech):
         codesign.check_options(mech, "rod", None, "worst")
     with pytest.raises(InputError, match="measure 'mean': expected one of sum, max"):
         codesign.codesign(mech, "minmax", "mean", model="rod")
+    with pytest.raises(InputError, match="objective None: expected one of minmax, average"):
+        codesign.codesign(mech, None, "max")
 
 
 def test_cli_codesigns_a_general_layout_under_its_own_distribution(capsys, tri_optimum):
