@@ -1015,13 +1015,15 @@ def _exchange(mech: Mechanism, objective: str, measure: str, max_rounds: int, mo
     else:
         status, message = "failed", f"the exchange method did not settle in {max_rounds} rounds"
     if settled is not None:
-        first_value, first_rounds = settled[1], settled[-1]
+        first_value, first_status, first_rounds = settled[1], settled[8], settled[-1]
         if status in ("solved", "acceptable"):
             later = f"round {rounds}" if rounds == first_rounds + 1 else f"rounds {first_rounds + 1}-{rounds}"
             within = (f"T_{measure} within {TIE_BREAK:g} N of it at the held poses" if objective == "minmax" else
                       f"the average of T_{measure} within {TIE_BREAK:g} N of it")
-            message += (f" (rounds 1-{first_rounds}: {first_value:.9f} N); then {later}: the least wire volume with "
-                        + within)
+            # Its last solve's status where IPOPT stopped at its acceptable tolerance (1e-6, not _IPOPT's tol).
+            how = "" if first_status == "solved" else f", IPOPT {first_status}"
+            message += (f" (rounds 1-{first_rounds}{how}: {first_value:.9f} N); then {later}: the least wire volume "
+                        "with " + within)
         else:
             # The second stage failed: the first stage's optimum, checked, stands.
             why = message

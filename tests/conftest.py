@@ -209,7 +209,8 @@ def rod_min_max_meets_the_straight_bound(mech, res, measure):
     is near the straight spring, where the cables' axial components carry F2 - m g, and T_sum >=
     F2 - m g >= min_compression - m g, T_max >= that / N, for every design the co-design may
     choose. Its first stage (LEXICOGRAPHIC; its message states the value) meets the bound to
-    1e-9 N, its second takes the least wire volume with the measure within TIE_BREAK of it at
+    1e-9 N -- to IPOPT's acceptable tolerance, 1e-6, where its last solve stopped there (the
+    message says so) --, its second takes the least wire volume with the measure within TIE_BREAK of it at
     the held poses: the value lies within TIE_BREAK of the bound, the straight pose's production
     measure (its F2 = K (l0 - t0)) between the bound and the value, no check pose and no local
     search finds more than the value (1e-7), and every limit holds."""
@@ -221,11 +222,11 @@ def rod_min_max_meets_the_straight_bound(mech, res, measure):
     assert res.model == "rod" and res.objective == "minmax"
     m, _ = mech.payload.nominal
     bound = (mech.min_compression - m * mech.gravity) / (mech.n_cables if measure == "max" else 1)
-    stages = re.search(rf"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with "
-                       rf"T_{measure} within", res.message)
+    stages = re.search(rf"\(rounds 1-\d+(, IPOPT acceptable)?: ([0-9.]+) N\); then rounds? [0-9-]+: the least "
+                       rf"wire volume with T_{measure} within", res.message)
     assert stages, res.message
-    first = float(stages.group(1))                          # printed to 1e-9 N
-    assert first == pytest.approx(bound, abs=1e-9)
+    first = float(stages.group(2))                          # printed to 1e-9 N
+    assert bound - 1e-9 <= first <= bound + (1e-9 if stages.group(1) is None else 1e-6)
     assert bound - 1e-9 <= res.value <= first + codesign.TIE_BREAK + 1e-9
     at = codesign.mechanism_of(mech, res.variables, True)
     straight = statics.solve_poses(at, [0.0, 0.5], [0.0, 0.0], model="rod")

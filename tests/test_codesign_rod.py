@@ -180,7 +180,7 @@ def test_the_rod_s_min_max_starts_from_its_min_average_where_its_blocks_are_kkt(
     there: test_codesign_rod_six.py). A start that did not succeed, or of another co-design
     space, is refused in one line."""
     calls = []
-    monkeypatch.setattr(codesign, "codesign", lambda mech, objective, measure, rounds, model="linear":
+    monkeypatch.setattr(codesign, "codesign", lambda mech, objective, measure, rounds, model="linear", progress=None:
                         calls.append((mech.name, objective, measure, model)))
     for mech in (hex6, tri, paper):
         for objective in codesign.OBJECTIVES:
