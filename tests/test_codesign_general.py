@@ -393,7 +393,7 @@ def test_only_the_linear_spines_ipopt_failure_is_run_again(monkeypatch, mech, mo
     seconds added, the first failure named."""
     calls = []
 
-    def exchange(mech_, objective, measure, max_rounds, model_, start, two_stage, start_from=None):
+    def exchange(mech_, objective, measure, max_rounds, model_, start, two_stage, start_from=None, progress=None):
         calls.append(two_stage)
         return _Run("solved in two" if two_stage else first)
     monkeypatch.setattr(codesign, "_exchange", exchange)
