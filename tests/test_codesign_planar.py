@@ -220,8 +220,8 @@ def test_six_cable_average_tmax__two_stages__the_production_quadrature__no_feasi
         res = codesign_linear(hexa, "average", "max", model="elastica")
     assert res.success, res.message
     assert [r.model for r in linear] == ["linear"]
-    first = re.search(r"\(rounds 1-\d+: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire volume with the "
-                      r"average of T_max within 1e-06 N of it", res.message)
+    first = re.search(r"\(rounds 1-\d+(?:, IPOPT acceptable)?: ([0-9.]+) N\); then rounds? [0-9-]+: the least wire "
+                      r"volume with the average of T_max within 1e-06 N of it", res.message)
     assert first, res.message
     first = float(first.group(1))
 
