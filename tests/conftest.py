@@ -209,10 +209,10 @@ def rod_min_max_meets_the_straight_bound(mech, res, measure):
     is near the straight spring, where the cables' axial components carry F2 - m g, and T_sum >=
     F2 - m g >= min_compression - m g, T_max >= that / N, for every design the co-design may
     choose. Its first stage (LEXICOGRAPHIC; its message states the value) meets the bound to
-    1e-9 N -- to IPOPT's acceptable tolerance, 1e-6, where its last solve stopped there (the
-    message says so) --, its second takes the least wire volume with the measure within TIE_BREAK of it at
-    the held poses: the value lies within TIE_BREAK of the bound, the straight pose's production
-    measure (its F2 = K (l0 - t0)) between the bound and the value, no check pose and no local
+    1e-9 N (to IPOPT's acceptable tolerance, 1e-6, where its last solve stopped there: the
+    message says so), its second takes the least wire volume with the measure within TIE_BREAK
+    of it at the held poses: the value lies within TIE_BREAK of the bound, the straight pose's
+    production measure (its F2 = K (l0 - t0)) between the bound and the value, no check pose and no local
     search finds more than the value (1e-7), and every limit holds."""
     import re
     import numpy as np

@@ -42,9 +42,8 @@ def test_rod_min_max_on_six_cables__meets_the_straight_bound(hex6, average):
     min-average: it meets the straight spring's lower bound by hand
     (conftest.rod_min_max_meets_the_straight_bound: the bound min_compression - m g to 1e-9 N in
     its first stage, the production rod's check grid and the continuous search no higher, every
-    limit held) -- its first stage's optimum is therefore global. Its design is not the
-    min-average's: the min-max's worst pose is the straight spring, which the radii hardly touch,
-    and it takes the least wire volume there."""
+    limit held) -- its first stage's optimum is therefore global (the bound holds for every
+    design)."""
     res = codesign.codesign(hex6, "minmax", "sum", model="rod", start_from=average)
     rod_min_max_meets_the_straight_bound(hex6, res, "sum")
     assert res.start == average.variables
