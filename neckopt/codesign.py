@@ -566,8 +566,9 @@ def _continuous_worst(at: Mechanism, measure: str, sols, model: str) -> tuple[fl
     _, s_, p_ = _general_worst(at, measure, model, kind, a, b, ts, tp, T[0], W, _cell(at))
     if (s_, p_) != best[1:]:
         found = solve_poses(at, [s_], [p_], model=model)
-        if found.success[0] and measure_of(found.tensions, measure)[0] > best[0]:
-            best = (float(measure_of(found.tensions, measure)[0]), s_, p_)
+        value = float(measure_of(found.tensions, measure)[0])
+        if found.success[0] and value > best[0]:
+            best = (value, s_, p_)
     return best
 
 
